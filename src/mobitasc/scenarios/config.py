@@ -51,10 +51,11 @@ class StrategyConfig:
     search_speed_xy: float = 0.01  # m/s, [0.002, 0.1]
     search_distance_z: float = 0.15  # m of travel before a z search gives up, [0.005, 0.3]
     search_distance_xy: float = 0.25  # m of travel before an xy search gives up, [0.005, 0.5]
-    approach_clearance: float = 0.02  # m between the can's bottom (upper bound of its height) and the plate top at the end of state 2, [0.005, 0.2]
-    approach_margin: float = 0.015  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
-    transport_time: float = 3.0  # s for the state-2 joint-space move to above the approach pose, [0.5, 30]
+    approach_clearance: float = 0.02  # m between the held can's bottom and the plate top at the end of state 2 (and between the cup and the tallest can on the stand before the guarded pick), [0.005, 0.2]
+    approach_margin: float = 0.01  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
+    transport_time: float = 2.0  # s for each long move: the return to the stand, the approach above a can there, and the state-2 joint-space move, [0.5, 30]
     approach_time: float = 1.0  # s for the state-2 move in f1 down to the approach pose, [0.2, 30]
+    lift_time: float = 1.0  # s for the vertical lift after the pick and the retract after the release, [0.2, 30]
     impedance_mass: float = 1.0  # M of the position impedances, kg, (0, 100]
     impedance_damping: float = 60.0  # D, N s/m, [0, 1e4]
     impedance_stiffness: float = 900.0  # K, N/m, [0, 1e5]
@@ -90,6 +91,7 @@ class StrategyConfig:
         _check("strategy.approach_margin", self.approach_margin, 0.0, 0.2, " m")
         _check("strategy.transport_time", self.transport_time, 0.5, 30.0, " s")
         _check("strategy.approach_time", self.approach_time, 0.2, 30.0, " s")
+        _check("strategy.lift_time", self.lift_time, 0.2, 30.0, " s")
         _check("strategy.impedance_mass", self.impedance_mass, 1e-6, 100.0, " kg")
         _check("strategy.impedance_damping", self.impedance_damping, 0.0, 1e4, " N s/m")
         _check("strategy.impedance_stiffness", self.impedance_stiffness, 0.0, 1e5, " N/m")

@@ -9,7 +9,8 @@ estimator's base pose; the simulator's truth is read only for the metrics.
 Paper states and ours:
 1. pick up the item: RETURN (for the second can on: a joint-space move back to the arm's posture
    above the stand, the robot's own position control), PICK_APPROACH (above the can's known place),
-   PICK_DESCEND (guarded, until the vacuum holds: the can's height is unknown), PICK_LIFT;
+   PICK_DESCEND (guarded, until the vacuum holds: the can's height is unknown; where it takes hold
+   tells how far the can reaches below the cup, which sets where the z search starts), PICK_LIFT;
 2. go close to the plate: TRANSPORT (a joint-space move to the arm configuration that holds the can
    above the search start for the base pose estimated then, solved on the model near the preferred
    posture: a Cartesian path from the stand can end against a joint limit, with the elbow on the
@@ -110,6 +111,9 @@ class CanRecord:
     index: int
     start_time: float
     placed_position: np.ndarray | None = None  # TCP in f1 at the release (the can's centre, top)
+    # TCP to the held can's bottom (m), from where the vacuum took hold: the can then stood on the
+    # stand, and the weld keeps that offset. An upper bound of its height, by the cup's capture gap.
+    reach: float | None = None
     release_time: float | None = None
     failure: str | None = None
 
@@ -137,7 +141,7 @@ class PickAndPlace:
         self.place.add_objective(PreferredPosture(self.place.chain, self.strategy.posture, self.strategy.posture_gain))
         self.plate_mass = robot.link_mass("plate")  # what the F/T sensor carries
         cans = scenario.sim.scene.cans
-        self.radius_max = cans.radius_range[1]
+        self.radius_min, self.radius_max = cans.radius_range
         self.height_range = cans.height_range
         stand = scenario.sim.scene.stand  # given relative to the arm's base: the pick task's f1
         self.pick_places = [
@@ -289,7 +293,7 @@ class PickAndPlace:
             y = self._outputs(self.pick, feedback)
             self.phase_origin[:] = y
             place = self.pick_places[self.current.index]
-            above = place[2] + self.height_range[1] + 0.03
+            above = place[2] + self.height_range[1] + s.approach_clearance  # the cup clears the tallest can
             if phase == Phase.PICK_APPROACH:
                 goal = np.array([place[0], place[1], above, y[3], *POINT_DOWN])
                 self.move = MinJerk(y, self._unwrapped(goal, y), t, s.transport_time)
@@ -303,7 +307,7 @@ class PickAndPlace:
                 # High enough that the held can (at most the largest height) clears the cans still standing.
                 goal = y.copy()
                 goal[2] = place[2] + 2 * self.height_range[1] + s.lift_height
-                self.move = MinJerk(y, goal, t, 1.5)
+                self.move = MinJerk(y, goal, t, s.lift_time)
                 self._hold_all(self.pick, y)
         else:
             self.active = self.place
@@ -340,7 +344,7 @@ class PickAndPlace:
                 goal = y.copy()
                 # Up to where the transport came down from: the joint-space return starts above every can.
                 goal[2] = max(y[2] + s.retract_height, self._hover_height())
-                self.move = MinJerk(y, goal, t, 1.5)
+                self.move = MinJerk(y, goal, t, s.lift_time)
             elif phase == Phase.DONE:
                 self._hold_all(self.place, y)
                 self.move = None
@@ -382,10 +386,15 @@ class PickAndPlace:
         s = self.strategy
         clear = self.radius_max + s.approach_margin
         previous = [c.placed_position for c in self.cans if c.placed_position is not None]
-        y = clear if not previous else previous[-1][1] + self.radius_max + clear
-        # Reached straight down from the hover height, inside the borders: only the can's unknown
-        # height needs clearing, so the guarded z search is short.
-        z = self.height_range[1] + s.approach_clearance
+        if previous:
+            # The previous can's x contact put its centre one radius from the wall at x = 0.
+            radius = min(max(previous[-1][0], self.radius_min), self.radius_max)
+            y = previous[-1][1] + radius + clear
+        else:
+            y = clear
+        # Reached straight down from the hover height, inside the borders, with the can's bottom
+        # approach_clearance above the plate: the guarded z search is short.
+        z = self.current.reach + s.approach_clearance
         return np.array([clear, y, z])
 
     def _hover_height(self) -> float:
@@ -437,6 +446,7 @@ class PickAndPlace:
             self._enter(Phase.PICK_DESCEND, feedback)
         elif phase == Phase.PICK_DESCEND:
             if feedback.gripper_holding:
+                self.current.reach = outputs[2] - self.pick_places[self.current.index][2]
                 self._enter(Phase.PICK_LIFT, feedback)
             elif travelled > self.height_range[1] - self.height_range[0] + 0.05:
                 self._fail(feedback, f"no can to pick within {travelled:.3f} m of descent")
