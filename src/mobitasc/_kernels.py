@@ -167,3 +167,44 @@ def pseudoinverse_kernel(A, b, inverse_weights, qdot_0, use_qdot_0, threshold, m
             s += aw[i, j] * rhs[i]
         qdot[j] = s
     return sigma, damping_squared
+
+
+@njit(cache=True)
+def plate_force_kernel(wrench, last, count, inertia_x, inertia_y, alpha, tare_gain, force, tare, contact_force, force_on_f2):
+    """One F/T reading into the strategy's plate force (see PickAndPlace._sense for the steps).
+
+    ``wrench`` is the reading (6 values; an empty array when none came, and one with a non-finite
+    value or of another length counts as none); ``last`` the last three
+    finite forces (a median of three drops single spikes); ``inertia_x/y`` the plate's inertia to
+    add back (plate axes, N); ``alpha`` the low-pass gain; ``tare_gain`` how far the tare follows
+    the force this cycle (0 in contact). Returns the reading count (-1: no finite reading).
+    """
+    finite = wrench.shape[0] == 6
+    for i in range(wrench.shape[0]):
+        finite = finite and math.isfinite(wrench[i])
+    if finite:
+        first = count == 0
+        row = count % 3
+        for i in range(3):
+            last[row, i] = wrench[i]
+            if first:
+                last[1, i] = wrench[i]
+                last[2, i] = wrench[i]
+        count += 1
+        for i in range(3):
+            a, b, c = last[0, i], last[1, i], last[2, i]
+            median = max(min(a, b), min(max(a, b), c))  # median of three
+            if i == 0:
+                median += inertia_x
+            elif i == 1:
+                median += inertia_y
+            if first:  # the filter and the tare start from the plate's resting reading
+                force[i] = median
+                tare[i] = median
+            force[i] += alpha * (median - force[i])
+    for i in range(3):
+        if tare_gain > 0.0:
+            tare[i] += tare_gain * (force[i] - tare[i])
+        contact_force[i] = force[i] - tare[i]
+        force_on_f2[i] = -contact_force[i]
+    return count if finite else -1

@@ -261,9 +261,8 @@ def _yaw_quaternion(psi: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2))
 
 
-def _log_table(control: list[tuple], truth: SimTruth | None, period: float) -> np.ndarray:
-    """LOG_COLUMNS rows: the controller's rows joined with the truth of the same control cycle (NaN where none)."""
-    rows = np.array(control, dtype=float).reshape(-1, len(CONTROL_COLUMNS))
+def _log_table(rows: np.ndarray, truth: SimTruth | None, period: float) -> np.ndarray:
+    """LOG_COLUMNS rows: the controller's rows (CONTROL_COLUMNS) joined with the truth of the same control cycle (NaN where none)."""
     table = np.full((len(rows), len(LOG_COLUMNS)), np.nan)
     table[:, [LOG_COLUMNS.index(c) for c in CONTROL_COLUMNS]] = rows
     if truth is not None and len(truth.rows) and len(rows):
@@ -307,7 +306,8 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         if link == "egm":
             robot.finish()
         raise
-    rows: list[tuple] = []
+    rows = np.empty((round(scenario.time_limit / period) + 2, len(CONTROL_COLUMNS)))  # one per cycle, written in place
+    count = 0
     phases = {phase: i for i, phase in enumerate(Phase)}
     outcome, finished_at, feedback, bag, run_log = "time limit", None, None, None, None
     try:
@@ -326,9 +326,14 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
             if run_log is not None:
                 run_log.estimate(feedback, machine)
             feedback = robot.exchange(command)
-            yd = machine.last.yd_dot if machine.active is machine.place else np.zeros(6)
-            rows.append((feedback.time, PAPER_STATE[machine.phase], phases[machine.phase], machine.current.index,
-                         *machine.contact_force, *yd[:3], *machine.chi_u_dot[:2]))
+            if count == len(rows):  # past the time limit (settling): room for as much again
+                rows = np.concatenate([rows, np.empty_like(rows)])
+            row = rows[count]
+            row[:4] = feedback.time, PAPER_STATE[machine.phase], phases[machine.phase], machine.current.index
+            row[4:7] = machine.contact_force
+            row[7:10] = machine.last.yd_dot[:3] if machine.active is machine.place else 0.0
+            row[10:12] = machine.chi_u_dot[:2]
+            count += 1
             if machine.finished:
                 finished_at = feedback.time if finished_at is None else finished_at
                 if feedback.time - finished_at >= SETTLE_TIME:
@@ -361,7 +366,7 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         server = ending.server_stats or {}
         extra["egm_datagrams_lost"] = {key: server.get(key) for key in ("lost_to_controller", "lost_to_robot", "side_lost")}
         extra["watchdog_fires"] = ending.link_stats.watchdog_fires
-    table = _log_table(rows, truth, period)
+    table = _log_table(rows[:count], truth, period)
     if truth is None:
         cans = _unjudged(machine)
     else:

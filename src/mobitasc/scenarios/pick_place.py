@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 
+from mobitasc._kernels import plate_force_kernel
 from mobitasc.estimation import BaseEstimator
 from mobitasc.interface import Command, Feedback
 from mobitasc.robots import ARM_JOINTS
@@ -92,13 +93,13 @@ class MinJerk:
     def __init__(self, start, goal, t0: float, duration: float):
         self.start, self.goal = np.asarray(start, float), np.asarray(goal, float)
         self.t0, self.duration = t0, max(duration, 1e-6)
+        self._delta = self.goal - self.start
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         s = min(max((t - self.t0) / self.duration, 0.0), 1.0)
         shape = s**3 * (10 - 15 * s + 6 * s * s)
         rate = 30 * s * s * (1 - s) ** 2 / self.duration if 0.0 < s < 1.0 else 0.0
-        delta = self.goal - self.start
-        return self.start + shape * delta, rate * delta
+        return self.start + shape * self._delta, rate * self._delta
 
     def done(self, t: float) -> bool:
         return t >= self.t0 + self.duration
@@ -156,8 +157,12 @@ class PickAndPlace:
         self.force = np.zeros(3)  # low-pass plate force (plate frame), N, inertia-compensated
         self._ft_last = np.full((3, 3), np.nan)  # the last three finite F/T forces: a median drops single spikes
         self._ft_count = 0
-        self._ft_median = np.zeros(3)
-        self._ft_scratch = np.zeros(3)
+        self._no_wrench = np.empty(0)
+        tau = self.strategy.force_filter
+        self._force_alpha = 1.0 if tau <= 0 else min(1.0, self.dt / tau)
+        self._tare_gain = min(1.0, self.dt / TARE_TIME)
+        tau = self.strategy.pose_smoothing
+        self._pose_gain = 1.0 if tau <= 0 else min(1.0, self.dt / tau)
         self.ft_missing = 0  # consecutive cycles without a finite F/T reading
         self.pose_sigma = math.inf  # m, the base estimate's position uncertainty (1 sigma)
         self.tare = np.zeros(3)
@@ -214,44 +219,30 @@ class PickAndPlace:
             # Each camera frame corrects the estimate by a step; the controller follows the
             # estimate's rate at once and its corrections over pose_smoothing seconds, so that a
             # step does not jerk a can that is in contact.
-            tau = self.strategy.pose_smoothing
-            gain = 1.0 if tau <= 0 else min(1.0, self.dt / tau)
-            error = self.estimate - self.chi_u
-            error[2] = wrap_angle(error[2])
-            self.chi_u += self.chi_u_dot * self.dt + gain * (error - self.chi_u_dot * self.dt)
-        if feedback.wrench is not None and np.all(np.isfinite(feedback.wrench)):
-            self.ft_missing = 0
-            first = self._ft_count == 0
-            self._ft_last[self._ft_count % 3] = feedback.wrench[:3]
-            if first:
-                self._ft_last[1:] = feedback.wrench[:3]
-            self._ft_count += 1
-            a, b, c3 = self._ft_last
-            median, scratch = self._ft_median, self._ft_scratch
-            np.minimum(a, b, out=median)  # median of three = max(min(a, b), min(max(a, b), c))
-            np.maximum(a, b, out=scratch)
-            np.minimum(scratch, c3, out=scratch)
-            np.maximum(median, scratch, out=median)
-            # The sensor also feels the plate's inertia (reading -m a): add it back, in plate axes.
-            c, s = math.cos(self.chi_u[2]), math.sin(self.chi_u[2])
-            ax, ay = self.base_acceleration
-            median[0] += self.plate_mass * (c * ax + s * ay)
-            median[1] += self.plate_mass * (-s * ax + c * ay)
-            reading = median
-            tau = self.strategy.force_filter
-            alpha = 1.0 if tau <= 0 else min(1.0, self.dt / tau)
-            if first:  # the filter and the tare start from the plate's resting reading
-                self.force[:] = reading
-                self.tare[:] = reading
-            self.force += alpha * (reading - self.force)
-        else:
+            chi_u, estimate, gain, dt = self.chi_u, self.estimate, self._pose_gain, self.dt
+            for i, rate in enumerate(self.chi_u_dot.tolist()):  # three floats: cheaper than numpy calls
+                error = estimate[i] - chi_u[i]
+                if i == 2:
+                    error = wrap_angle(error)
+                chi_u[i] += rate * dt + gain * (error - rate * dt)
+        # The F/T reading, in one compiled call: the median of the last three finite forces (drops
+        # single spikes), plus the plate's inertia that the sensor also feels (reading -m a, added
+        # back in plate axes), low-passed; out of contact, drift and what the inertia compensation
+        # misses go into the tare (slowly: a sudden push does not). The contact force is the tared
+        # force; the force the environment puts on f2 (the can) is minus the plate's share.
+        c, s = math.cos(self.chi_u[2]), math.sin(self.chi_u[2])
+        ax, ay = self.base_acceleration
+        mass = self.plate_mass
+        count = plate_force_kernel(
+            self._no_wrench if feedback.wrench is None else np.asarray(feedback.wrench, dtype=float), self._ft_last, self._ft_count,
+            mass * (c * ax + s * ay), mass * (-s * ax + c * ay), self._force_alpha,
+            0.0 if self.phase in CONTACT_PHASES else self._tare_gain,
+            self.force, self.tare, self.contact_force, self.force_on_f2,
+        )
+        if count < 0:
             self.ft_missing += 1
-        if self.phase not in CONTACT_PHASES:
-            # Drift and what the inertia compensation misses go into the tare; a sudden push does not.
-            self.tare += min(1.0, self.dt / TARE_TIME) * (self.force - self.tare)
-        np.subtract(self.force, self.tare, out=self.contact_force)
-        # The force the environment puts on f2 (the can) along each output: minus the plate's share.
-        np.negative(self.contact_force, out=self.force_on_f2[:3])
+        else:
+            self.ft_missing, self._ft_count = 0, count
 
     # --- constraints per phase ----------------------------------------------------------
     def _impedance(self, reference: float | None = None, rate: float = 0.0) -> ImpedanceConstraint:
@@ -414,8 +405,10 @@ class PickAndPlace:
         elapsed = t - self.phase_start
         phase = self.phase
         if phase not in (Phase.SAFE_HOLD, Phase.DONE):
-            if np.abs(self.contact_force).max() > s.safety_force:
-                self._fail(feedback, f"force {np.abs(self.contact_force).max():.1f} N above the safety limit {s.safety_force} N")
+            fx, fy, fz = self.contact_force.tolist()
+            peak = max(abs(fx), abs(fy), abs(fz))
+            if peak > s.safety_force:
+                self._fail(feedback, f"force {peak:.1f} N above the safety limit {s.safety_force} N")
             elif phase in CARRYING and not feedback.gripper_holding:
                 self._fail(feedback, f"the can was lost in {phase.value}")
             elif self.ft_missing >= s.ft_loss_cycles:
