@@ -156,3 +156,31 @@ def test_qp_slows_a_joint_before_its_position_limit(arm_fixed):
     A[0, j] = 1.0
     qdot = qp.solve(A, np.array([1.0]), q)  # asks 1 rad/s into the limit
     assert qp.softened and qdot[j] == pytest.approx(upper[j])
+
+
+def test_qp_kernels_equal_numpy_references():
+    from mobitasc._kernels import active_bounds_kernel, joint_limit_qp_kernel
+
+    rng = np.random.default_rng(3)
+    n, m, k = 7, 6, 10.0
+    for _ in range(200):
+        position_lower = rng.uniform(-3.0, -0.5, n)
+        position_upper = rng.uniform(0.5, 3.0, n)
+        velocity_limit = rng.uniform(0.5, 2.0, n)
+        q = rng.uniform(-3.5, 3.5, n)  # some outside the limits: crossed bounds
+        b, weights, qdot_0 = rng.normal(size=m), rng.uniform(0.1, 10.0, n), rng.normal(size=n)
+        upper = np.minimum(velocity_limit, k * (position_upper - q))
+        lower = np.maximum(-velocity_limit, k * (position_lower - q))
+        lower, upper = np.minimum(lower, upper), np.maximum(upper, lower)
+        qp_lower, qp_upper, f = np.empty(n + m), np.empty(n + m), np.empty(n)
+        joint_limit_qp_kernel(q, position_lower, position_upper, velocity_limit, k, b, weights, qdot_0, True, qp_lower, qp_upper, f)
+        assert np.array_equal(qp_lower, np.r_[lower, b]) and np.array_equal(qp_upper, np.r_[upper, b])
+        assert np.array_equal(f, -weights * qdot_0)
+        joint_limit_qp_kernel(q, position_lower, position_upper, velocity_limit, k, b, weights, qdot_0, False, qp_lower, qp_upper, f)
+        assert not f.any()
+        x = np.where(rng.random(n) < 0.3, upper, rng.uniform(lower, upper))
+        x[0] = lower[0] + 1e-12
+        tolerance = 1e-9 * (1.0 + np.abs(upper))
+        active = np.zeros(n, dtype=bool)
+        active_bounds_kernel(x, lower, upper, active)
+        assert np.array_equal(active, (x >= upper - tolerance) | (x <= lower + tolerance))

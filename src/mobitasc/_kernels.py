@@ -167,3 +167,33 @@ def pseudoinverse_kernel(A, b, inverse_weights, qdot_0, use_qdot_0, threshold, m
             s += aw[i, j] * rhs[i]
         qdot[j] = s
     return sigma, damping_squared
+
+
+@njit(cache=True)
+def joint_limit_bounds_kernel(q, position_lower, position_upper, velocity_limit, gain, lower, upper):
+    """Velocity bounds of solver.qp into lower[:n], upper[:n] (n = q.size); see JointLimitQP.bounds."""
+    for i in range(q.size):
+        high = min(velocity_limit[i], gain * (position_upper[i] - q[i]))
+        low = max(-velocity_limit[i], gain * (position_lower[i] - q[i]))
+        lower[i] = min(low, high)
+        upper[i] = max(high, low)
+
+
+@njit(cache=True)
+def joint_limit_qp_kernel(q, position_lower, position_upper, velocity_limit, gain, b, joint_weights, qdot_0, use_qdot_0, lower, upper, f):
+    """The QP's data in place: bounds then b in lower and upper (n + m), the linear term f = -W qdot_0."""
+    n = q.size
+    joint_limit_bounds_kernel(q, position_lower, position_upper, velocity_limit, gain, lower, upper)
+    for i in range(b.size):
+        lower[n + i] = b[i]
+        upper[n + i] = b[i]
+    for i in range(n):
+        f[i] = -joint_weights[i] * qdot_0[i] if use_qdot_0 else 0.0
+
+
+@njit(cache=True)
+def active_bounds_kernel(x, lower, upper, active):
+    """active[i]: x[i] within 1e-9 (1 + |upper[i]|) of either bound, for each of the active.size joints."""
+    for i in range(active.size):
+        tolerance = 1e-9 * (1.0 + abs(upper[i]))
+        active[i] = x[i] >= upper[i] - tolerance or x[i] <= lower[i] + tolerance

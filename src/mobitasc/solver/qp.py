@@ -20,6 +20,7 @@ import math
 import daqp
 import numpy as np
 
+from mobitasc._kernels import active_bounds_kernel, joint_limit_bounds_kernel, joint_limit_qp_kernel
 from mobitasc.solver.wpinv import Damping, WeightedPseudoInverse
 from mobitasc.task.spec import TaskSpecError
 
@@ -64,15 +65,19 @@ class JointLimitQP:
         self.slack_weight = slack_weight
         self.hessian = np.diag(self.joint_weights)
         self.softened = False  # the last solve had to relax the outputs
-        self.active = np.zeros(n, dtype=bool)  # joints at a bound in the last solution
+        self.active = np.zeros(n, dtype=bool)  # joints at a bound in the last solution (overwritten by each solve)
+        self._f = np.zeros(n)
         self._shape = None
 
     def _buffers(self, m: int):
         if self._shape == m:
             return
         n = self.joint_weights.size
+        # Bounds then b: daqp's constraint vectors, whose first n entries are the joint bounds.
         self._upper = np.zeros(n + m)
         self._lower = np.zeros(n + m)
+        self._joint_upper = self._upper[:n]
+        self._joint_lower = self._lower[:n]
         self._sense = np.r_[np.zeros(n, dtype=np.int32), np.full(m, _EQUALITY, dtype=np.int32)]
         output_weights = np.ones(m) if self.output_weights is None else self.output_weights
         if output_weights.size != m:
@@ -91,21 +96,28 @@ class JointLimitQP:
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity bounds at configuration q (controlled joints)."""
-        k = self.position_gain
-        upper = np.minimum(self.velocity_limit, k * (self.position_upper - q))
-        lower = np.maximum(-self.velocity_limit, k * (self.position_lower - q))
-        # Outside a limit the bounds cross: then only motion back inside is allowed.
-        return np.minimum(lower, upper), np.maximum(upper, lower)
+        # Outside a limit the bounds cross: the kernel then only allows motion back inside.
+        q = np.asarray(q, dtype=float)
+        if q.shape != self.position_lower.shape:
+            raise TaskSpecError(f"q: expected {self.position_lower.size} joint positions, got shape {q.shape}")
+        lower, upper = np.empty(q.size), np.empty(q.size)
+        joint_limit_bounds_kernel(q, self.position_lower, self.position_upper, self.velocity_limit, self.position_gain, lower, upper)
+        return lower, upper
 
     def solve(self, A: np.ndarray, b: np.ndarray, q: np.ndarray, qdot_0: np.ndarray | None = None) -> np.ndarray:
         m, n = A.shape
         if n != self.joint_weights.size:
             raise TaskSpecError(f"A: has {n} columns, the solver has {self.joint_weights.size} joints")
+        q = np.asarray(q, dtype=float)
+        if q.shape != (n,) or b.shape != (m,):
+            # The kernel does not check sizes.
+            raise TaskSpecError(f"q, b: expected {n} joint positions and {m} right-hand sides, got shapes {q.shape}, {b.shape}")
         self._buffers(m)
-        lower, upper = self.bounds(q)
-        f = np.zeros(n) if qdot_0 is None else -self.joint_weights * qdot_0
-        self._upper[:n], self._upper[n:] = upper, b
-        self._lower[:n], self._lower[n:] = lower, b
+        f, lower, upper = self._f, self._joint_lower, self._joint_upper
+        joint_limit_qp_kernel(
+            q, self.position_lower, self.position_upper, self.velocity_limit, self.position_gain, b,
+            self.joint_weights, f if qdot_0 is None else qdot_0, qdot_0 is not None, self._lower, self._upper, f,
+        )
         self._singularity.solve(A, b, qdot_0)
         damping_squared = self._singularity.damping_squared
         exitflag = -1
@@ -124,6 +136,5 @@ class JointLimitQP:
             if exitflag < 0:
                 raise RuntimeError(f"joint-limit QP with soft outputs failed (daqp exit flag {exitflag})")
             x = x[:n]
-        tolerance = 1e-9 * (1.0 + np.abs(upper))
-        self.active = (x >= upper - tolerance) | (x <= lower + tolerance)
+        active_bounds_kernel(x, lower, upper, self.active)
         return x

@@ -57,6 +57,7 @@ class FeatureChain:
         self.y = np.zeros(m)
         self.A = np.zeros((m, len(self.controlled)))
         self.B = np.zeros((m, len(self.uncertain)))
+        self._state = ChainState(self.chi_f, self.y, self.A, self.B)  # the same buffers every update
 
     def _support_signs(self) -> np.ndarray:
         """+1 for joints moving f2 only, -1 for joints moving f1 only, 0 otherwise."""
@@ -87,7 +88,7 @@ class FeatureChain:
             self.outputs, self.controlled, self.uncertain, self.chi_f, self.feature_jacobian, self.y, self.A, self.B,
         ):
             raise ValueError(f"chi_f: ZYX Euler angles at gimbal lock (theta = {self.chi_f[4]:.6f} rad, allowed |theta| < pi/2)")
-        return ChainState(self.chi_f, self.y, self.A, self.B)
+        return self._state
 
     # The loop-closure matrices in the paper's form, for inspection and tests (not the hot path).
     def twist_jacobian(self) -> np.ndarray:

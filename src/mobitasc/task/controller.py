@@ -67,6 +67,7 @@ class TaskController:
         else:
             self.solver = WeightedPseudoInverse(spec.joint_weights, spec.output_weights, damping)
         self._b = np.zeros(len(spec.outputs))
+        self._feedforward = np.zeros(len(spec.outputs))  # B chi_u_dot
         self._qdot_0 = np.zeros(len(controlled))
         self._no_motion = np.zeros(len(spec.uncertain_joints))
 
@@ -96,9 +97,10 @@ class TaskController:
         state = self.chain.update(self.chain.full_configuration(q, chi_u))
         yd_dot = self.constraints.update(state.y, force, dt)
         b = self._b
-        b[:] = yd_dot
         if self.feedforward and chi_u_dot is not None and state.B.shape[1]:
-            b += state.B @ chi_u_dot
+            np.add(yd_dot, np.dot(state.B, chi_u_dot, out=self._feedforward), out=b)
+        else:
+            b[:] = yd_dot
         qdot_0 = None
         if self.objectives:
             qdot_0 = self._qdot_0
