@@ -216,8 +216,7 @@ class BaseDrive:
         if self.on_path:
             # The world prepares the end of one period and the start of the next at the same t.
             if t != self._path_time:
-                self.path.state(t, state)
-                state[0] += self.start_offset
+                self.path.shifted_state(t, self.start_offset, state)
                 self._path_time = t
             return state
         c = self.config

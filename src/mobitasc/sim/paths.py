@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from mobitasc.sim._kernels import random_path_kernel
 from mobitasc.sim.validate import check_positive, check_range
 
 
@@ -26,6 +27,12 @@ class BasePath:
     def state(self, t: float, out: np.ndarray) -> np.ndarray:
         """Write (pose, velocity, acceleration) at time t into ``out`` (3x3) and return it."""
         raise NotImplementedError
+
+    def shifted_state(self, t: float, shift: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """:meth:`state` with ``shift`` (x, y, psi) added to the pose: the base drive's start offset."""
+        self.state(t, out)
+        out[0] += shift
+        return out
 
 
 def _warp(t: float, start: float, ramp: float) -> tuple[float, float, float]:
@@ -211,31 +218,19 @@ class RandomSmoothPath(BasePath):
             [config.center[0], config.center[1], config.yaw]
         ) - np.sum(amplitude * np.sin(self._phase), axis=1)
         # state() runs every physics step on a dozen terms, where numpy's per-call overhead costs
-        # several times the arithmetic: the terms as plain floats, (w, phase, A, A w, A w^2) each.
+        # several times the arithmetic: one kernel call on (w, phase, A, A w, A w^2) per coordinate.
         aw = amplitude * self._w
-        self._terms = tuple(
-            (float(offset), tuple(zip(*(row.tolist() for row in rows))))
-            for offset, *rows in zip(
-                self._offset, self._w, self._phase, amplitude, aw, aw * self._w
-            )
-        )
+        self._terms = np.array([self._w, self._phase, amplitude, aw, aw * self._w])
+        self._no_shift = np.zeros(3)
 
     def state(self, t: float, out: np.ndarray) -> np.ndarray:
+        return self.shifted_state(t, self._no_shift, out)
+
+    def shifted_state(self, t: float, shift: np.ndarray, out: np.ndarray) -> np.ndarray:
         c = self.config
-        g, dg, ddg = _warp(t, c.start_time, c.ramp_time)
-        dg2 = dg * dg
-        sin, cos = math.sin, math.cos
-        for i, (position, terms) in enumerate(self._terms):
-            rate = curvature = 0.0
-            for w, phase, a, aw, aww in terms:
-                arg = w * g + phase
-                s = sin(arg)
-                position += a * s
-                rate += aw * cos(arg)
-                curvature += aww * s
-            out[0, i] = position
-            out[1, i] = rate * dg
-            out[2, i] = rate * ddg - curvature * dg2
+        random_path_kernel(
+            t, c.start_time, c.ramp_time, self._offset, self._terms, shift, out
+        )
         return out
 
 

@@ -9,10 +9,13 @@ episode had, for the episode's metrics and a campaign's ``unsafe`` and ``cans_lo
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
 from mobitasc.robots import ARM_JOINTS
+from mobitasc.sim._kernels import joint_limit_kernel, robot_contacts_kernel, signed_sum_kernel
 from mobitasc.sim.scene import ARM_BITS
 
 JOINT_LIMIT_TOLERANCE = 1e-3  # rad: a joint this close to its limit is at it
@@ -26,39 +29,59 @@ class SafetyMonitor:
     def reset(self, world) -> None:
         m = world.model
         self._arm_geoms = (m.geom_contype == ARM_BITS[0]) & (m.geom_conaffinity == ARM_BITS[1])
+        self._pyramidal = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
         arm = world.robot.joint_indices(ARM_JOINTS)
+        self._q_address = np.asarray(world.scene.arm_qpos, np.intp)
         self._lower = world.robot.position_lower[arm] + JOINT_LIMIT_TOLERANCE
         self._upper = world.robot.position_upper[arm] - JOINT_LIMIT_TOLERANCE
         self._at_limit = np.zeros(len(arm), bool)
-        self._wrench = np.zeros(6)
+        self._grow(0)
+        self._total = np.zeros(3)
         self.max_force = 0.0  # N
         self.max_force_time: float | None = None
         self.joint_limit_hits = 0  # times a joint came to its limit (entering, not periods spent there)
 
+    def _grow(self, n: int) -> None:
+        # Per-contact buffers of the robot's contacts; MuJoCo's contact count has no fixed bound.
+        size = max(8, n)
+        self._index = np.zeros(size, np.intp)
+        self._sign = np.zeros(size)
+        self._forces = np.zeros((size, 3, 1))
+
     def observe(self, world) -> None:
         d = world.data
-        q = d.qpos[world.scene.arm_qpos]
-        at_limit = (q <= self._lower) | (q >= self._upper)
-        self.joint_limit_hits += int(np.count_nonzero(at_limit & ~self._at_limit))
-        self._at_limit = at_limit
+        self.joint_limit_hits += joint_limit_kernel(
+            d.qpos, self._q_address, self._lower, self._upper, self._at_limit
+        )
         n = d.ncon
         if not n:
             return
-        robot = self._arm_geoms.copy()
-        if world.held_can is not None:
-            robot[world.scene.can_geom[world.held_can]] = True
-        pairs = d.contact.geom[:n]
-        on_first, on_second = robot[pairs[:, 0]], robot[pairs[:, 1]]
-        touching = np.flatnonzero(on_first ^ on_second)  # robot against the rest, not against itself
-        if not len(touching):
+        if n > len(self._index):
+            self._grow(n)
+        contact = d.contact
+        held = -1 if world.held_can is None else int(world.scene.can_geom[world.held_can])
+        # The robot's contacts against the rest (not against itself), their forces in the contact
+        # frame as mj_contactForce gives them, each signed as the force on the robot.
+        k = robot_contacts_kernel(
+            contact.geom,
+            contact.efc_address,
+            contact.dim,
+            contact.friction,
+            d.efc_force,
+            n,
+            self._arm_geoms,
+            held,
+            self._pyramidal,
+            self._index,
+            self._sign,
+            self._forces,
+        )
+        if not k:
             return
-        total = np.zeros(3)
-        for i in touching:
-            mujoco.mj_contactForce(world.model, d, int(i), self._wrench)
-            # In the contact frame (rows of frame), the force geom1 exerts on geom2.
-            force = d.contact.frame[i].reshape(3, 3).T @ self._wrench[:3]
-            total += force if on_second[i] else -force
-        magnitude = float(np.linalg.norm(total))
+        # Into the world: the frame's rows are the contact axes (numpy's matrix-vector products).
+        frames = contact.frame[self._index[:k]].reshape(k, 3, 3).transpose(0, 2, 1)
+        signed_sum_kernel(np.matmul(frames, self._forces[:k]), self._sign, k, self._total)
+        magnitude = math.sqrt(self._total @ self._total)  # np.linalg.norm without its dispatch
         if magnitude > self.max_force:
             self.max_force, self.max_force_time = magnitude, world.time
 

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from mobitasc.interface import Measurement
+from mobitasc.sim._kernels import ft_kernel
 from mobitasc.sim.base_drive import WheelKinematics
 from mobitasc.sim.validate import check_interval, check_range
 
@@ -311,24 +312,11 @@ class ForceTorque:
             (c.force_offset, c.torque_offset), 3
         )
         self._noise = np.repeat((c.force_noise, c.torque_noise), 3)
-        # Read every control period: one rounding of all six axes where both resolutions are set.
-        self._resolution = (
-            np.repeat((c.force_resolution, c.torque_resolution), 3)
-            if c.force_resolution > 0.0 and c.torque_resolution > 0.0
-            else None
-        )
+        self._resolution = np.repeat((c.force_resolution, c.torque_resolution), 3)
 
     def sample(self, t: float, wrench: np.ndarray) -> Measurement:
-        c = self.config
-        raw = wrench + self.offset + self._noise * self.rng.standard_normal(6)
-        step = self._resolution
-        if step is not None:
-            values = np.round(raw / step) * step
-        else:
-            values = np.concatenate(
-                (
-                    _quantize(raw[:3], c.force_resolution),
-                    _quantize(raw[3:], c.torque_resolution),
-                )
-            )
-        return Measurement("ft", t, t + c.delay, values)
+        # Read every control period: the offset, noise and rounding in one kernel call.
+        values = ft_kernel(
+            wrench, self.offset, self._noise, self.rng.standard_normal(6), self._resolution
+        )
+        return Measurement("ft", t, t + self.config.delay, values)

@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 
+from mobitasc.sim._kernels import servo_kernel
 from mobitasc.sim.validate import check_positive, check_range
 
 
@@ -58,16 +59,22 @@ class JointServo:
         substeps: int,
     ):
         self.config = config
-        self.lower = np.asarray(lower, float) + config.limit_margin
-        self.upper = np.asarray(upper, float) - config.limit_margin
-        self.vmax = np.asarray(velocity_limit, float) * config.velocity_scale
+        # Rows lower, upper, velocity limit: one array for the kernel, the attributes view it.
+        self._limits = np.array(
+            [
+                np.asarray(lower, float) + config.limit_margin,
+                np.asarray(upper, float) - config.limit_margin,
+                np.asarray(velocity_limit, float) * config.velocity_scale,
+            ]
+        )
+        self.lower, self.upper, self.vmax = self._limits
         self.n = len(self.lower)
         self.period = control_period
         self.substeps = substeps
         self._ff = kv / kp
         self._dv = config.accel_limit * control_period
         # Fraction of the period elapsed at the end of each physics substep.
-        self._fractions = (np.arange(1, substeps + 1, dtype=float) / substeps)[:, None]
+        self._fractions = np.arange(1, substeps + 1, dtype=float) / substeps
         self.setpoint = np.zeros(self.n)
         self.velocity = np.zeros(self.n)  # the reference in use, after delay and limits
         self.rows = np.zeros(
@@ -90,26 +97,18 @@ class JointServo:
             raise ValueError(
                 f"qdot: expected {self.n} joint velocities, got shape {ref.shape}"
             )
-        finite = np.isfinite(ref)
-        bad = 0 if finite.all() else int(self.n - np.count_nonzero(finite))
-        if bad:
-            ref[~finite] = 0.0
-        if len(self._queue):
-            # Ring buffer: the reference sent delay_cycles periods ago comes out now.
-            ref, self._queue[self._head] = self._queue[self._head].copy(), ref
-            self._head = (self._head + 1) % len(self._queue)
-        # Clips as maximum then minimum: np.clip's dispatch costs more than the work on 7 joints.
-        minimum, maximum = np.minimum, np.maximum
-        target = minimum(maximum(ref, -self.vmax), self.vmax)
-        velocity = minimum(
-            maximum(target, self.velocity - self._dv), self.velocity + self._dv
+        # One kernel call: numpy's dispatch on 7-vectors cost several times the arithmetic.
+        bad, self._head = servo_kernel(
+            ref,
+            self._queue,
+            self._head,
+            self._limits,
+            self._fractions,
+            self._dv,
+            self.period,
+            self._ff,
+            self.velocity,
+            self.setpoint,
+            self.rows,
         )
-        start = self.setpoint.copy()
-        # Integrate and keep inside the limits; at a limit the velocity that remains is what fits.
-        end = minimum(maximum(start + velocity * self.period, self.lower), self.upper)
-        velocity = (end - start) / self.period
-        self.velocity[:] = velocity
-        self.setpoint[:] = end
-        np.multiply(self._fractions, velocity * self.period, out=self.rows)
-        self.rows += start + self._ff * velocity
         return bad

@@ -33,6 +33,7 @@ import numpy as np
 
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
 from mobitasc.robots import ARM_JOINTS, ARRANGEMENTS, load_arrangement
+from mobitasc.sim._kernels import all_finite, plate_kernel, weld_rows_kernel
 from mobitasc.sim.base_drive import (
     BaseDrive,
     BaseDriveConfig,
@@ -293,6 +294,15 @@ class SimWorld:
         self._can_radii = np.array([c.radius for c in scene.cans])
         self._can_heights = np.array([c.height for c in scene.cans])
         self._plate_root = int(self.model.body_rootid[scene.plate_body])
+        # The F/T sensor's inputs (plate_wrench): cfrc_int's torque and force rows, the plate
+        # subtree's centre of mass, the site's origin and its rotation transposed.
+        self._plate_torque_c = d.cfrc_int[scene.plate_body, :3]
+        self._plate_force = d.cfrc_int[scene.plate_body, 3:]
+        self._plate_com = d.subtree_com[self._plate_root]
+        self._ft_origin = d.site_xpos[scene.ft_site]
+        self._ft_rot_t = d.site_xmat[scene.ft_site].reshape(3, 3).T
+        self._plate_negated = np.empty((2, 3))
+        self._weld_force = np.zeros(3)
         self._truth_every = max(1, round(1.0 / (config.truth_rate * self.dt)))
         self.reset()
 
@@ -434,7 +444,7 @@ class SimWorld:
         self._next_event = min(upcoming)
 
     def _push(self, measurement: Measurement) -> None:
-        if not np.isfinite(measurement.values).all():
+        if not all_finite(measurement.values):
             self.faults.append(
                 (self.time, f"non-finite {measurement.sensor} reading dropped")
             )
@@ -477,26 +487,21 @@ class SimWorld:
         From MuJoCo's interaction force between the plate body and its parent (``cfrc_int``,
         a spatial force at the subtree's centre of mass in world axes) of the last physics step.
         """
-        m, d, scene = self.model, self.data, self.scene
-        mujoco.mj_rnePostConstraint(m, d)
-        torque_c, force = (
-            d.cfrc_int[scene.plate_body, :3],
-            d.cfrc_int[scene.plate_body, 3:],
+        mujoco.mj_rnePostConstraint(self.model, self.data)
+        # cfrc_int is what the parent exerts on the plate; the sensor feels the opposite. The
+        # negation goes first (the rotation is linear): then the rotation writes the result.
+        negated = self._plate_negated
+        plate_kernel(
+            self._plate_torque_c,
+            self._plate_force,
+            self._plate_com,
+            self._ft_origin,
+            negated,
         )
-        origin = d.site_xpos[scene.ft_site]
-        r = d.subtree_com[self._plate_root] - origin
-        # Moment about the sensor origin: tau_o = tau_c + (c - o) x f (np.cross is slow on 3-vectors).
-        torque = torque_c + (
-            r[1] * force[2] - r[2] * force[1],
-            r[2] * force[0] - r[0] * force[2],
-            r[0] * force[1] - r[1] * force[0],
-        )
-        rot = d.site_xmat[scene.ft_site].reshape(3, 3)
-        # cfrc_int is what the parent exerts on the plate; the sensor feels the opposite.
         out = np.empty(6)
-        out[:3] = rot.T @ force
-        out[3:] = rot.T @ torque
-        return np.negative(out, out=out)
+        np.matmul(self._ft_rot_t, negated[0], out=out[:3])
+        np.matmul(self._ft_rot_t, negated[1], out=out[3:])
+        return out
 
     def _read_ft(self, t_capture: float) -> None:
         wrench = self.plate_wrench()
@@ -537,14 +542,10 @@ class SimWorld:
         if self.held_can is None:
             return 0.0
         d = self.data
-        n = d.nefc
-        rows = np.flatnonzero(
-            (d.efc_type[:n] == _EQUALITY)
-            & (d.efc_id[:n] == self.scene.can_weld[self.held_can])
-        )
-        if not len(rows):
+        force = self._weld_force  # the first three rows of the weld's constraint force
+        weld = self.scene.can_weld[self.held_can]
+        if not weld_rows_kernel(d.efc_type, d.efc_id, d.efc_force, d.nefc, _EQUALITY, weld, force):
             return 0.0
-        force = d.efc_force[rows[:3]]
         return math.sqrt(force @ force)  # what np.linalg.norm computes, without its dispatch
 
     def _can_at_cup(self) -> int | None:

@@ -1,0 +1,196 @@
+"""Compiled pieces of the simulator's control period (numba).
+
+Besides MuJoCo's own steps, a control period is a few dozen flops on 3- and 7-vectors spread over
+the servo, the base path, the F/T sensor, the gripper and the safety monitor; as numpy calls each
+costs ~1 us of interpreter overhead, which made the Python side cost more than the physics. Each
+kernel here does one piece in one call. They are private: the modules that own the mathematics
+(sim.servo, sim.paths, sim.world, sim.safety) document it and call them. The arithmetic is the
+same, operation for operation, as the numpy code it replaces, so episodes stay the same bit for
+bit; the products that numpy hands to BLAS (3x3 matrix-vector products, dots) stay in numpy,
+whose fused multiply-adds a plain loop would not reproduce. ``cache=True`` keeps the compiled
+code between processes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def servo_kernel(ref, queue, head, limits, fractions, dv, period, ff, velocity, setpoint, rows):
+    """One period of JointServo.set_reference on ``ref`` (overwritten): returns (non-finite count, head).
+
+    limits rows: lower, upper, velocity limit. The clips are numpy's maximum then minimum.
+    """
+    n = ref.size
+    bad = 0
+    for j in range(n):
+        if not math.isfinite(ref[j]):
+            ref[j] = 0.0
+            bad += 1
+    if queue.shape[0]:
+        # Ring buffer: the reference sent delay_cycles periods ago comes out now.
+        for j in range(n):
+            ref[j], queue[head, j] = queue[head, j], ref[j]
+        head = (head + 1) % queue.shape[0]
+    for j in range(n):
+        vmax = limits[2, j]
+        target = min(max(ref[j], -vmax), vmax)
+        v = min(max(target, velocity[j] - dv), velocity[j] + dv)
+        start = setpoint[j]
+        # Integrate and keep inside the limits; at a limit the velocity that remains is what fits.
+        end = min(max(start + v * period, limits[0, j]), limits[1, j])
+        v = (end - start) / period
+        velocity[j] = v
+        setpoint[j] = end
+        step = v * period
+        base = start + ff * v
+        for k in range(rows.shape[0]):
+            rows[k, j] = fractions[k] * step + base
+    return bad, head
+
+
+@njit(cache=True)
+def warp_kernel(t, start, ramp):
+    """Eased time g(t) and its first two derivatives (sim.paths._warp)."""
+    tau = t - start
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0
+    if tau < ramp:
+        phase = math.pi * tau / ramp
+        return (
+            0.5 * tau - ramp / (2 * math.pi) * math.sin(phase),
+            0.5 * (1 - math.cos(phase)),
+            0.5 * math.pi / ramp * math.sin(phase),
+        )
+    return tau - 0.5 * ramp, 1.0, 0.0
+
+
+@njit(cache=True)
+def random_path_kernel(t, start, ramp, offset, terms, shift, out):
+    """RandomSmoothPath.state at t into out (3x3), plus ``shift`` on the pose row.
+
+    terms: (5, 3, n) frequencies w, phases, amplitudes A, A w and A w^2 per coordinate.
+    """
+    g, dg, ddg = warp_kernel(t, start, ramp)
+    dg2 = dg * dg
+    for i in range(3):
+        position = offset[i]
+        rate = 0.0
+        curvature = 0.0
+        for k in range(terms.shape[2]):
+            arg = terms[0, i, k] * g + terms[1, i, k]
+            s = math.sin(arg)
+            position += terms[2, i, k] * s
+            rate += terms[3, i, k] * math.cos(arg)
+            curvature += terms[4, i, k] * s
+        out[0, i] = position + shift[i]
+        out[1, i] = rate * dg
+        out[2, i] = rate * ddg - curvature * dg2
+
+
+@njit(cache=True)
+def plate_kernel(torque_c, force, com, origin, out):
+    """The plate's force and its moment about the sensor origin, tau_o = tau_c + (c - o) x f, both negated, into out (2x3)."""
+    r0, r1, r2 = com[0] - origin[0], com[1] - origin[1], com[2] - origin[2]
+    out[0, 0], out[0, 1], out[0, 2] = -force[0], -force[1], -force[2]
+    out[1, 0] = -(torque_c[0] + (r1 * force[2] - r2 * force[1]))
+    out[1, 1] = -(torque_c[1] + (r2 * force[0] - r0 * force[2]))
+    out[1, 2] = -(torque_c[2] + (r0 * force[1] - r1 * force[0]))
+
+
+@njit(cache=True)
+def ft_kernel(wrench, offset, noise, draws, step):
+    """An F/T reading: wrench + offset + noise * draws, rounded to ``step`` per axis (0: not rounded)."""
+    values = np.empty(6)
+    for i in range(6):
+        raw = wrench[i] + offset[i] + noise[i] * draws[i]
+        # np.round rounds half to even, as rint does.
+        values[i] = np.rint(raw / step[i]) * step[i] if step[i] > 0.0 else raw
+    return values
+
+
+@njit(cache=True)
+def weld_rows_kernel(efc_type, efc_id, efc_force, n, kind, weld, out):
+    """The first (up to) three forces of the rows of constraint ``weld`` of type ``kind`` into out (zeros after); returns how many."""
+    count = 0
+    for r in range(n):
+        if efc_type[r] == kind and efc_id[r] == weld:
+            out[count] = efc_force[r]
+            count += 1
+            if count == 3:
+                return count
+    for i in range(count, 3):
+        out[i] = 0.0
+    return count
+
+
+@njit(cache=True)
+def joint_limit_kernel(qpos, address, lower, upper, at_limit):
+    """Joints (qpos addresses) that came to a limit since the last call (at_limit updated)."""
+    hits = 0
+    for j in range(address.size):
+        q = qpos[address[j]]
+        now = q <= lower[j] or q >= upper[j]
+        if now and not at_limit[j]:
+            hits += 1
+        at_limit[j] = now
+    return hits
+
+
+@njit(cache=True)
+def robot_contacts_kernel(geom, efc_address, dim, friction, efc_force, n, robot, held, pyramidal, index, sign, forces):
+    """The contacts of the robot (robot geoms and geom ``held``, -1 for none) against the rest.
+
+    Writes each one's contact index, sign (+1 where the robot is geom2) and force in the contact
+    frame into forces (k, 3, 1) (what mj_contactForce gives: efc_force rows, decoded for pyramidal cones); returns how many.
+    """
+    k = 0
+    for i in range(n):
+        g1, g2 = geom[i, 0], geom[i, 1]
+        first = robot[g1] or g1 == held
+        second = robot[g2] or g2 == held
+        if first == second:  # not the robot, or the robot against itself
+            continue
+        index[k] = i
+        sign[k] = 1.0 if second else -1.0
+        forces[k, 0, 0] = forces[k, 1, 0] = forces[k, 2, 0] = 0.0
+        adr, cdim = efc_address[i], dim[i]
+        if adr >= 0:
+            if pyramidal and cdim > 1:
+                normal = 0.0
+                for e in range(2 * (cdim - 1)):
+                    normal += efc_force[adr + e]
+                forces[k, 0, 0] = normal
+                for e in range(min(cdim - 1, 2)):
+                    forces[k, 1 + e, 0] = (efc_force[adr + 2 * e] - efc_force[adr + 2 * e + 1]) * friction[i, e]
+            else:
+                for e in range(min(cdim, 3)):
+                    forces[k, e, 0] = efc_force[adr + e]
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def signed_sum_kernel(world_forces, sign, k, total):
+    """total = sum of sign_i * world_forces_i (k, 3, 1) over the first k, added in order."""
+    total[0] = total[1] = total[2] = 0.0
+    for i in range(k):
+        if sign[i] > 0.0:
+            for e in range(3):
+                total[e] += world_forces[i, e, 0]
+        else:
+            for e in range(3):
+                total[e] -= world_forces[i, e, 0]
+
+
+@njit(cache=True)
+def all_finite(values):
+    """Whether every value is finite (np.isfinite(values).all(), without its two dispatches)."""
+    for v in values.flat:
+        if not math.isfinite(v):
+            return False
+    return True
