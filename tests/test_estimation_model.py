@@ -130,3 +130,43 @@ def test_config_defaults_and_errors(tmp_path):
     listing.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="must be a mapping"):
         EstimatorConfig.from_yaml(listing)
+
+
+def test_ekf_kernels_equal_numpy_references():
+    """The compiled predict and update against the same steps written with numpy, bit for bit."""
+    from mobitasc.estimation.ekf import EkfCore
+    from mobitasc.estimation.model import PSI, Discretization, PlanarBaseModel
+
+    config = EstimatorConfig()
+    disc = Discretization(config)
+    core = EkfCore(config, PlanarBaseModel())
+    n = N_STATES
+    assert (np.count_nonzero(disc.transition_stack, axis=0) <= 1).all()  # what makes F's sum exact
+    assert (np.count_nonzero(disc.noise_stack, axis=0) <= 1).all()
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        dt = rng.uniform(0.0, 0.05)
+        F_ref = np.dot([1.0, dt, dt * dt], disc.transition_stack).reshape(n, n)
+        d2 = dt * dt
+        Q_ref = np.dot([dt, d2, d2 * dt, d2 * d2, d2 * d2 * dt], disc.noise_stack).reshape(n, n)
+        x0 = rng.normal(size=n)
+        x0[PSI] = rng.uniform(-4.0, 4.0)
+        L = rng.normal(size=(n, n))
+        P0 = L @ L.T
+        x1, P1 = np.empty(n), np.empty((n, n))
+        core.predict(x0, P0, dt, x1, P1)
+        x_ref = F_ref @ x0
+        if abs(x_ref[PSI]) > math.pi:
+            x_ref[PSI] = (x_ref[PSI] + math.pi) % (2.0 * math.pi) - math.pi
+        assert np.array_equal(core.F, F_ref) and np.array_equal(core.Q, Q_ref)
+        assert np.array_equal(x1, x_ref) and np.array_equal(P1, np.dot(np.dot(F_ref, P0), F_ref.T) + Q_ref)
+        code = int(rng.integers(3))
+        z = list(rng.normal(size=3))
+        x_ref, P_ref = x1.copy(), P1.copy()
+        r, jacobian_t, s_inv = core.innovation(code, x_ref, P_ref, z)
+        pht = core.pht.copy()
+        gated = not core.apply(r, s_inv, x_ref, P_ref, gate=True)
+        d2_ref = core.last_mahalanobis2
+        assert core.update(code, x1, P1, z) is not gated and core.last_mahalanobis2 == d2_ref
+        assert np.array_equal(core.pht, pht)
+        assert np.array_equal(x1, x_ref) and np.array_equal(P1, P_ref)

@@ -1,7 +1,9 @@
 """EKF predict and update on caller-owned arrays, without allocation.
 
 The history buffer (:mod:`mobitasc.estimation.oosm`) holds every posterior; the core reads one
-slot and writes the next, so a step is a handful of small BLAS calls into preallocated scratch.
+slot and writes the next into preallocated scratch. :meth:`EkfCore.predict` is one compiled kernel
+and :meth:`EkfCore.update` the model's residual plus one (:mod:`mobitasc._kernels`), doing the
+same BLAS products as :meth:`EkfCore.innovation` and :meth:`EkfCore.apply`, which Al1 uses.
 Every measurement has three components, so S is 3x3 and is inverted in closed form (cofactors),
 which is cheaper than any LAPACK call at this size.
 """
@@ -13,10 +15,10 @@ import math
 import numpy as np
 from scipy import stats
 
+from mobitasc._kernels import ekf_predict_kernel, ekf_update_kernel
 from mobitasc.estimation.config import EstimatorConfig
 from mobitasc.estimation.model import N_STATES, PSI, Discretization, PlanarBaseModel, measurement_noise
 
-TWO_PI = 2.0 * math.pi
 
 
 def gate_threshold(probability: float, dof: int = 3) -> float:
@@ -46,15 +48,9 @@ class EkfCore:
 
     def predict(self, x0: np.ndarray, P0: np.ndarray, dt: float, x1: np.ndarray, P1: np.ndarray) -> None:
         """(x1, P1) = (F x0, F P0 F' + Q) over dt >= 0; x1, P1 may not alias x0, P0."""
-        F = self.discretization.transition(dt, self.F)
-        np.dot(F, x0, out=x1)
-        psi = x1[PSI]
-        if psi > math.pi or psi < -math.pi:
-            # Keep the yaw state bounded; every yaw residual is wrapped, so this changes nothing else.
-            x1[PSI] = (psi + math.pi) % TWO_PI - math.pi
-        np.dot(F, P0, out=self._nn)
-        np.dot(self._nn, F.T, out=P1)
-        P1 += self.discretization.noise(dt, self.Q)
+        # The kernel keeps the yaw state bounded; every yaw residual is wrapped, so this changes nothing else.
+        disc = self.discretization
+        ekf_predict_kernel(dt, disc.transition_stack, disc.noise_stack, PSI, x0, P0, self.F, self.Q, self._nn, x1, P1)
 
     def innovation(self, code: int, x: np.ndarray, P: np.ndarray, z) -> tuple[list, np.ndarray, list]:
         """Residual r, H' and S^-1 (as nested lists) of a measurement at (x, P); P H' is left in ``pht``."""
@@ -80,8 +76,15 @@ class EkfCore:
 
     def update(self, code: int, x: np.ndarray, P: np.ndarray, z, gate: bool = True) -> bool:
         """Apply measurement z of sensor ``code`` to (x, P) in place; False (nothing applied) if gated."""
-        r, _, s_inv = self.innovation(code, x, P, z)
-        return self.apply(r, s_inv, x, P, gate)
+        # innovation and apply in one kernel call.
+        (r0, r1, r2), jacobian_t = self.model.residual(code, x, z)
+        n0, n1, n2 = self.noise_variances[code]
+        d2, applied = ekf_update_kernel(
+            r0, r1, r2, jacobian_t, n0, n1, n2, self.gate if gate else math.inf,
+            x, P, self.pht, self.s, self._gain, self._nn,
+        )
+        self.last_mahalanobis2 = d2
+        return applied
 
     def apply(self, r: list, s_inv: list, x: np.ndarray, P: np.ndarray, gate: bool) -> bool:
         """Kalman correction with the gain (P H') S^-1, P H' being the last :meth:`innovation`'s."""

@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from mobitasc._kernels import noise_kernel, transition_kernel
 from mobitasc.estimation.config import EstimatorConfig
 from mobitasc.spatial import wrap_angle
 
@@ -89,31 +90,20 @@ _F_STACK = _transition_stack()
 
 
 class Discretization:
-    """F(dt) and Q(dt) for any interval, computed into preallocated arrays (no allocation per call)."""
+    """F(dt) and Q(dt) for any interval, computed into preallocated arrays (compiled, no allocation)."""
 
     def __init__(self, config: EstimatorConfig):
-        self._q_stack = _noise_stack(config)
-        self._f_powers = np.ones(3)
-        self._q_powers = np.empty(5)
+        self.transition_stack = _F_STACK  # F(dt) and Q(dt) as polynomials in dt, for the kernels
+        self.noise_stack = _noise_stack(config)
 
     def transition(self, dt: float, out: np.ndarray) -> np.ndarray:
         """F(dt) into ``out`` (11x11, C-contiguous); dt may be negative (F(-dt) = F(dt)^-1)."""
-        powers = self._f_powers
-        powers[1] = dt
-        powers[2] = dt * dt
-        np.dot(powers, _F_STACK, out=out.reshape(-1))
+        transition_kernel(dt, _F_STACK, out)
         return out
 
     def noise(self, dt: float, out: np.ndarray) -> np.ndarray:
         """Q(dt) into ``out`` (11x11, C-contiguous), for dt >= 0."""
-        powers = self._q_powers
-        d2 = dt * dt
-        powers[0] = dt
-        powers[1] = d2
-        powers[2] = d2 * dt
-        powers[3] = d2 * d2
-        powers[4] = d2 * d2 * dt
-        np.dot(powers, self._q_stack, out=out.reshape(-1))
+        noise_kernel(dt, self.noise_stack, out)
         return out
 
 
