@@ -7,8 +7,9 @@ hardware gives: joint positions, the F/T wrench of the plate, the gripper's vacu
 estimator's base pose; the simulator's truth is read only for the metrics.
 
 Paper states and ours:
-1. pick up the item: RETURN (for the second can on: a joint-space move back to the arm's posture
-   above the stand, the robot's own position control), PICK_APPROACH (above the can's known place),
+1. pick up the item: PICK_APPROACH (for the first can: above its known place), or RETURN (for the
+   second can on: a joint-space move, the robot's own position control, to above the can's known
+   place, solved on the model near the arm's posture after the first lift),
    PICK_DESCEND (guarded, until the vacuum holds: the can's height is unknown; where it takes hold
    tells how far the can reaches below the cup, which sets where the z search starts), PICK_LIFT;
 2. go close to the plate: TRANSPORT (a joint-space move to the arm configuration that holds the can
@@ -274,7 +275,7 @@ class PickAndPlace:
             goal[2] += s.retract_height
             self.move = MinJerk(y, goal, t, 1.0)
         elif phase == Phase.RETURN:
-            self.move = MinJerk(feedback.q, self.stand_posture, t, s.transport_time)
+            self.move = MinJerk(feedback.q, self._solve_pick(self._pick_approach_goal(self.stand_posture)), t, s.transport_time)
         elif phase == Phase.TRANSPORT:
             goal = np.r_[self._search_start(), 0.0, POINT_DOWN]
             goal[2] = self._hover_height()
@@ -284,10 +285,8 @@ class PickAndPlace:
             y = self._outputs(self.pick, feedback)
             self.phase_origin[:] = y
             place = self.pick_places[self.current.index]
-            above = place[2] + self.height_range[1] + s.approach_clearance  # the cup clears the tallest can
             if phase == Phase.PICK_APPROACH:
-                goal = np.array([place[0], place[1], above, y[3], *POINT_DOWN])
-                self.move = MinJerk(y, self._unwrapped(goal, y), t, s.transport_time)
+                self.move = MinJerk(y, self._pick_approach_goal(feedback.q), t, s.transport_time)
                 self._hold_all(self.pick, y)
             elif phase == Phase.PICK_DESCEND:
                 self.gripper_on = True
@@ -339,6 +338,25 @@ class PickAndPlace:
             elif phase == Phase.DONE:
                 self._hold_all(self.place, y)
                 self.move = None
+
+    def _pick_approach_goal(self, q: np.ndarray) -> np.ndarray:
+        """Pick outputs above the current can's place, the cup clear of the tallest can; the TCP's yaw as at ``q``."""
+        y = self._outputs_at(self.pick, q)
+        place = self.pick_places[self.current.index]
+        above = place[2] + self.height_range[1] + self.strategy.approach_clearance
+        return self._unwrapped(np.array([place[0], place[1], above, y[3], *POINT_DOWN]), y)
+
+    def _solve_pick(self, goal: np.ndarray) -> np.ndarray:
+        """Arm joints that put the pick outputs at ``goal``: the pick task iterated on the model from the
+        posture after the first lift (the stand is fixed to the arm's base, so no base pose enters)."""
+        q = self.stand_posture.copy()
+        self._hold_all(self.pick, goal)
+        for _ in range(IK_ITERATIONS):
+            result = self.pick.step(q, None, None, None, IK_STEP)
+            if np.abs(result.y[:3] - goal[:3]).max() < IK_TOLERANCE:
+                break
+            q += result.qdot * IK_STEP
+        return q
 
     def _solve_place(self, goal: np.ndarray) -> np.ndarray:
         """Arm joints that put the place outputs at ``goal`` for the base where it is estimated now.
@@ -422,7 +440,7 @@ class PickAndPlace:
             reference, rate = self.move.at(t)
             if self.move.done(t) and np.abs(feedback.q - self.move.goal).max() < 0.01:
                 if phase == Phase.RETURN:
-                    self._enter(Phase.PICK_APPROACH, feedback)
+                    self._enter(Phase.PICK_DESCEND, feedback)
                 else:
                     self._enter(Phase.APPROACH, feedback)
             return Command(qdot=rate + 5.0 * (reference - feedback.q), gripper_on=self.gripper_on)
