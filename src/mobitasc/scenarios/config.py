@@ -67,7 +67,7 @@ class StrategyConfig:
     elbow_clearance: float = 0.12  # m the elbow keeps above the plate's borders, [0, 0.5]
     force_filter: float = 0.02  # s, time constant of the low-pass on the F/T reading, [0, 1]
     pose_smoothing: float = 0.3  # s over which the controller takes up the estimator's pose corrections, [0, 2]
-    pick_speed: float = 0.02  # m/s of the guarded descent onto the can at the stand, [0.002, 0.1]
+    pick_speed: float = 0.03  # m/s of the guarded descent onto the can at the stand, [0.002, 0.1]
     posture: tuple[float, ...] = tuple(math.radians(a) for a in (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1))  # rad, the arm's preferred posture (null space), 7 joints
     posture_gain: float = 0.5  # 1/s, [0, 10]
     lift_height: float = 0.03  # m the lifted can's bottom clears the tallest can on the stand, [0.01, 0.3]
