@@ -194,3 +194,46 @@ def all_finite(values):
         if not math.isfinite(v):
             return False
     return True
+
+
+@njit(cache=True)
+def any_greater(a, b):
+    """Whether a[i] > b[i] for some i ((a > b).any(), without its two dispatches)."""
+    for i in range(a.size):
+        if a[i] > b[i]:
+            return True
+    return False
+
+
+@njit(cache=True)
+def imu_true_kernel(state, mount, out):
+    """(ax, ay, wz) of the IMU at ``mount`` (base frame) for the base state, into out (Imu.true_values)."""
+    psi, w, alpha = state[0, 2], state[1, 2], state[2, 2]
+    c, s = math.cos(psi), math.sin(psi)
+    rx, ry = c * mount[0] - s * mount[1], s * mount[0] + c * mount[1]
+    # a_point = a_origin + alpha z x r - w^2 r (planar rigid body), then into the base frame.
+    ax = state[2, 0] - alpha * ry - w * w * rx
+    ay = state[2, 1] + alpha * rx - w * w * ry
+    out[0], out[1], out[2] = c * ax + s * ay, -s * ax + c * ay, w
+    return out
+
+
+@njit(cache=True)
+def imu_kernel(state, mount, bias, noise, draws, walk, walk_draws):
+    """An IMU reading: true values + bias + noise * draws; then the bias walks by walk * walk_draws."""
+    values = imu_true_kernel(state, mount, np.empty(3))
+    for i in range(3):
+        values[i] = values[i] + bias[i] + noise[i] * draws[i]
+        bias[i] += walk[i] * walk_draws[i]
+    return values
+
+
+@njit(cache=True)
+def log_kernel(out, time, wrench, state, tcp, corner, offset):
+    """log_sample's first nine values into out, and the TCP's offset from the plate corner (world)."""
+    out[0] = time
+    for i in range(3):
+        out[1 + i] = wrench[i]
+        out[4 + i] = state[0, i]
+        offset[i] = tcp[i] - corner[i]
+    out[7], out[8] = state[1, 0], state[1, 1]

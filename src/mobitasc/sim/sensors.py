@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from mobitasc.interface import Measurement
-from mobitasc.sim._kernels import ft_kernel
+from mobitasc.sim._kernels import ft_kernel, imu_kernel, imu_true_kernel
 from mobitasc.sim.base_drive import WheelKinematics
 from mobitasc.sim.validate import check_interval, check_range
 
@@ -166,25 +166,20 @@ class Imu:
 
     def true_values(self, state: np.ndarray) -> np.ndarray:
         """(ax, ay, wz) without noise and bias: the mounting point's acceleration in the base frame."""
-        psi, w, alpha = state[0, 2], state[1, 2], state[2, 2]
-        c, s = math.cos(psi), math.sin(psi)
-        rx, ry = (
-            c * self.mount[0] - s * self.mount[1],
-            s * self.mount[0] + c * self.mount[1],
-        )
-        # a_point = a_origin + alpha z x r - w^2 r (planar rigid body), then into the base frame.
-        ax = state[2, 0] - alpha * ry - w * w * rx
-        ay = state[2, 1] + alpha * rx - w * w * ry
-        return np.array([c * ax + s * ay, -s * ax + c * ay, w])
+        return imu_true_kernel(state, self.mount, np.empty(3))
 
     def sample(self, t: float, state: np.ndarray) -> Measurement:
-        values = (
-            self.true_values(state)
-            + self.bias
-            + self._noise * self.rng.standard_normal(3)
+        rng = self.rng
+        # The bias walks between samples: the reading uses the bias at capture (one kernel call).
+        values = imu_kernel(
+            state,
+            self.mount,
+            self.bias,
+            self._noise,
+            rng.standard_normal(3),
+            self._walk,
+            rng.standard_normal(3),
         )
-        # The bias walks between samples: the reading above used the bias at capture.
-        self.bias += self._walk * self.rng.standard_normal(3)
         self._count += 1
         self.next_time = self._count * self.period
         return Measurement("imu", t, t + self.config.delay, values)

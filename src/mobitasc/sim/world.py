@@ -27,13 +27,20 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import math
+import sys
 
 import mujoco
 import numpy as np
 
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
 from mobitasc.robots import ARM_JOINTS, ARRANGEMENTS, load_arrangement
-from mobitasc.sim._kernels import all_finite, plate_kernel, weld_rows_kernel
+from mobitasc.sim._kernels import (
+    all_finite,
+    any_greater,
+    log_kernel,
+    plate_kernel,
+    weld_rows_kernel,
+)
 from mobitasc.sim.base_drive import (
     BaseDrive,
     BaseDriveConfig,
@@ -303,6 +310,12 @@ class SimWorld:
         self._ft_rot_t = d.site_xmat[scene.ft_site].reshape(3, 3).T
         self._plate_negated = np.empty((2, 3))
         self._weld_force = np.zeros(3)
+        # log_sample's inputs: the TCP's and the plate corner's positions, the corner's rotation transposed.
+        corner = scene.link_body["plate_corner"]
+        self._tcp_position = self._xpos[scene.tcp_body]
+        self._corner_position = self._xpos[corner]
+        self._corner_rot_t = self._xmat[corner].reshape(3, 3).T
+        self._tcp_offset = np.empty(3)
         self._truth_every = max(1, round(1.0 / (config.truth_rate * self.dt)))
         self.reset()
 
@@ -372,6 +385,11 @@ class SimWorld:
         )
         self.held_can: int | None = None
         self._warnings = d.warning.number.copy()
+        # The step of each one's next sample: IMU, encoder, camera, truth row (never without recording).
+        self._due = [
+            *(self._step_of(s.next_time) for s in (self.imu, self.encoder, self.camera)),
+            0 if self.config.record else sys.maxsize,
+        ]
         self._next_event = 0
 
     # ----------------------------------------------------------------- stepping
@@ -425,23 +443,22 @@ class SimWorld:
         return math.ceil(t / self.dt - 1e-9)
 
     def _sample(self, t: float, state: np.ndarray) -> None:
-        k = self.step_index
-        if k >= self._step_of(self.imu.next_time):
+        k, due = self.step_index, self._due
+        if k >= due[0]:
             self._push(self.imu.sample(t, state))
-        if k >= self._step_of(self.encoder.next_time):
+            due[0] = self._step_of(self.imu.next_time)
+        if k >= due[1]:
             self._push(self.encoder.sample(t, self.drive.body_twist()))
-        if k >= self._step_of(self.camera.next_time):
+            due[1] = self._step_of(self.encoder.next_time)
+        if k >= due[2]:
             frame = self.camera.sample(t, state)
             if frame is not None:
                 self._push(frame)
-        if self.config.record and k % self._truth_every == 0:
+            due[2] = self._step_of(self.camera.next_time)
+        if k >= due[3]:
             self.truth_log.append((t, *state.ravel().tolist()))
-        upcoming = [
-            self._step_of(s.next_time) for s in (self.imu, self.encoder, self.camera)
-        ]
-        if self.config.record:
-            upcoming.append((k // self._truth_every + 1) * self._truth_every)
-        self._next_event = min(upcoming)
+            due[3] = (k // self._truth_every + 1) * self._truth_every
+        self._next_event = min(due)
 
     def _push(self, measurement: Measurement) -> None:
         if not all_finite(measurement.values):
@@ -472,7 +489,7 @@ class SimWorld:
 
     def _check_physics(self) -> None:
         numbers = self._warning_number
-        if (numbers > self._warnings).any():
+        if any_greater(numbers, self._warnings):
             names = [
                 mujoco.mjtWarning(i).name
                 for i in np.flatnonzero(numbers > self._warnings)
@@ -615,14 +632,16 @@ class SimWorld:
         """The few truths an episode logs each period, written into ``out`` (12 values): time; the true
         F/T force (3); base pose x, y, yaw and velocity x, y; the TCP position in the plate corner
         frame (3). The same values as from :meth:`truth`, without building all of it."""
-        scene, xpos, xmat = self.scene, self._xpos, self._xmat
-        corner = scene.link_body["plate_corner"]
-        state = self.drive.state
-        out[0] = self.time
-        out[1:4] = self.true_wrench[:3]
-        out[4:7] = state[0]
-        out[7:9] = state[1][:2]
-        out[9:12] = xmat[corner].reshape(3, 3).T @ (xpos[scene.tcp_body] - xpos[corner])
+        log_kernel(
+            out,
+            self.time,
+            self.true_wrench,
+            self.drive.state,
+            self._tcp_position,
+            self._corner_position,
+            self._tcp_offset,
+        )
+        np.matmul(self._corner_rot_t, self._tcp_offset, out=out[9:12])
         return out
 
     def description_q(self) -> np.ndarray:
