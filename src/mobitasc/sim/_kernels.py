@@ -237,3 +237,20 @@ def log_kernel(out, time, wrench, state, tcp, corner, offset):
         out[4 + i] = state[0, i]
         offset[i] = tcp[i] - corner[i]
     out[7], out[8] = state[1, 0], state[1, 1]
+
+
+@njit(cache=True)
+def base_state_kernel(state, qpos, qvel, acc, qpos_address, dof_address):
+    """The base's pose and velocity into qpos and qvel, its acceleration into the qacc-sized acc."""
+    for i in range(3):
+        qpos[qpos_address[i]] = state[0, i]
+        qvel[dof_address[i]] = state[1, i]
+        acc[dof_address[i]] = state[2, i]
+
+
+@njit(cache=True)
+def base_force_kernel(mass_acc, bias, applied, dof_address):
+    """applied = M a + bias on the base's rows."""
+    for i in range(3):
+        j = dof_address[i]
+        applied[j] = mass_acc[j] + bias[j]

@@ -37,6 +37,8 @@ from mobitasc.robots import ARM_JOINTS, ARRANGEMENTS, load_arrangement
 from mobitasc.sim._kernels import (
     all_finite,
     any_greater,
+    base_force_kernel,
+    base_state_kernel,
     log_kernel,
     plate_kernel,
     weld_rows_kernel,
@@ -281,9 +283,9 @@ class SimWorld:
         self.injector = FaultInjector(config.faults, seed)
         self.safety = SafetyMonitor()
 
-        # Index look-ups done once; the base joints' addresses as slices where they are contiguous.
-        self._bq = self._as_slice(scene.base_qpos)
-        self._bd = self._as_slice(scene.base_dof)
+        # Index look-ups done once; the arm joints' addresses as slices where they are contiguous.
+        self._base_qpos = np.asarray(scene.base_qpos, np.intp)
+        self._base_dof = np.asarray(scene.base_dof, np.intp)
         self._aq = self._as_slice(scene.arm_qpos)
         self._ad = self._as_slice(scene.arm_dof)
         self._ctrl = self._as_slice(scene.arm_actuators)
@@ -394,14 +396,15 @@ class SimWorld:
 
     # ----------------------------------------------------------------- stepping
     def _write_base(self, state: np.ndarray) -> None:
-        bd = self._bd
-        self._qpos[self._bq] = state[0]
-        self._qvel[bd] = state[1]
+        base_state_kernel(
+            state, self._qpos, self._qvel, self._base_acc, self._base_qpos, self._base_dof
+        )
         # M a + bias on the base rows (M includes the large armature): the base accelerates as
         # prescribed whatever rests on it (see base_drive). M and the bias are the previous step's.
-        self._base_acc[bd] = state[2]
         mujoco.mj_mulM(self.model, self.data, self._mass_acc, self._base_acc)
-        np.add(self._mass_acc[bd], self._qfrc_bias[bd], out=self._qfrc_applied[bd])
+        base_force_kernel(
+            self._mass_acc, self._qfrc_bias, self._qfrc_applied, self._base_dof
+        )
 
     def advance(self, command: Command) -> list[Measurement]:
         """Apply a command for one control period; returns the measurements that arrived in it."""
