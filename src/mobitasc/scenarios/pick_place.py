@@ -277,9 +277,12 @@ class PickAndPlace:
         elif phase == Phase.RETURN:
             self.move = MinJerk(feedback.q, self._solve_pick(self._pick_approach_goal(self.stand_posture)), t, s.transport_time)
         elif phase == Phase.TRANSPORT:
-            goal = np.r_[self._search_start(), 0.0, POINT_DOWN]
-            goal[2] = self._hover_height()
-            self.move = MinJerk(feedback.q, self._solve_place(goal), t, s.transport_time)
+            search = np.r_[self._search_start(), 0.0, POINT_DOWN]
+            hover = search.copy()
+            hover[2] = self._hover_height()
+            # The hover configuration solved from the search start's: the approach's descent then
+            # stays in one family of solutions, away from the limits the search start keeps clear of.
+            self.move = MinJerk(feedback.q, self._solve_place(hover, self._solve_place(search)), t, s.transport_time)
         elif phase in (Phase.PICK_APPROACH, Phase.PICK_DESCEND, Phase.PICK_LIFT):
             self.active = self.pick
             y = self._outputs(self.pick, feedback)
@@ -358,14 +361,14 @@ class PickAndPlace:
             q += result.qdot * IK_STEP
         return q
 
-    def _solve_place(self, goal: np.ndarray) -> np.ndarray:
+    def _solve_place(self, goal: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
         """Arm joints that put the place outputs at ``goal`` for the base where it is estimated now.
 
         The place task itself (same constraints, limits and null-space objectives) iterated on the
-        model from the preferred posture, so the solution lies in the posture's family. Falls back
-        to the best configuration found when the iterations end before the tolerance.
+        model from ``start`` (default the preferred posture), so the solution lies in its family.
+        Falls back to the last configuration when the iterations end before the tolerance.
         """
-        q = np.array(self.strategy.posture, dtype=float)
+        q = np.array(self.strategy.posture if start is None else start, dtype=float)
         self._hold_all(self.place, self._unwrapped(goal, self._outputs_at(self.place, q)))
         zero = np.zeros(3)
         for _ in range(IK_ITERATIONS):
