@@ -52,7 +52,7 @@ class StrategyConfig:
     search_distance_z: float = 0.15  # m of travel before a z search gives up, [0.005, 0.3]
     search_distance_xy: float = 0.25  # m of travel before an xy search gives up, [0.005, 0.5]
     approach_clearance: float = 0.02  # m between the held can's bottom and the plate top at the end of state 2 (and between the cup and the tallest can on the stand before the guarded pick), [0.005, 0.2]
-    approach_margin: float = 0.01  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
+    approach_margin: float = 0.015  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
     transport_time: float = 2.0  # s for each long move: the return to the stand, the approach above a can there, and the state-2 joint-space move, [0.5, 30]
     approach_time: float = 1.0  # s for the state-2 move in f1 down to the approach pose, [0.2, 30]
     lift_time: float = 1.0  # s for the vertical lift after the pick and the retract after the release, [0.2, 30]

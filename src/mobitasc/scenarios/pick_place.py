@@ -143,7 +143,7 @@ class PickAndPlace:
         self.place.add_objective(PreferredPosture(self.place.chain, self.strategy.posture, self.strategy.posture_gain))
         self.plate_mass = robot.link_mass("plate")  # what the F/T sensor carries
         cans = scenario.sim.scene.cans
-        self.radius_min, self.radius_max = cans.radius_range
+        self.radius_max = cans.radius_range[1]
         self.height_range = cans.height_range
         stand = scenario.sim.scene.stand  # given relative to the arm's base: the pick task's f1
         self.pick_places = [
@@ -398,12 +398,7 @@ class PickAndPlace:
         s = self.strategy
         clear = self.radius_max + s.approach_margin
         previous = [c.placed_position for c in self.cans if c.placed_position is not None]
-        if previous:
-            # The previous can's x contact put its centre one radius from the wall at x = 0.
-            radius = min(max(previous[-1][0], self.radius_min), self.radius_max)
-            y = previous[-1][1] + radius + clear
-        else:
-            y = clear
+        y = clear if not previous else previous[-1][1] + self.radius_max + clear
         # Reached straight down from the hover height, inside the borders, with the can's bottom
         # approach_clearance above the plate: the guarded z search is short.
         z = self.current.reach + s.approach_clearance
