@@ -58,6 +58,7 @@ POINT_DOWN = (0.0, math.pi)  # theta, psi of the TCP pointing down (f2 z opposit
 BASE_SENSORS = ("imu", "wheel", "camera")
 TARE_TIME = 1.0  # s: out of contact the tare follows the plate reading this slowly, so a collision still shows
 IK_STEP, IK_ITERATIONS, IK_TOLERANCE = 0.01, 2000, 1e-4  # s, -, m: the place task iterated on the model
+MOVE_MIN_SPEED, MOVE_RESUME_TIME = 0.1, 0.1  # -, s: a slowed Cartesian move's clock (see PickAndPlace.step)
 ESTIMATOR_PERIOD = 0.01  # s: the base estimate the controller uses is refreshed at the IMU rate
 
 
@@ -89,21 +90,25 @@ PLACING = (Phase.APPROACH, *CONTACT_PHASES, Phase.RETRACT)  # the phases that ne
 
 
 class MinJerk:
-    """A minimum-jerk move between two vectors over ``duration`` s: position and rate at time t."""
+    """A minimum-jerk move between two vectors over ``duration`` s, on its own clock (started at t0)."""
 
     def __init__(self, start, goal, t0: float, duration: float):
         self.start, self.goal = np.asarray(start, float), np.asarray(goal, float)
-        self.t0, self.duration = t0, max(duration, 1e-6)
+        self.duration = max(duration, 1e-6)
         self._delta = self.goal - self.start
+        self._clock, self._last = 0.0, t0  # s of the move done; when the clock was last advanced
 
-    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        s = min(max((t - self.t0) / self.duration, 0.0), 1.0)
+    def at(self, t: float, speed: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the clock to time t at ``speed`` (1: real time, 0: held); the position and rate then."""
+        self._clock = min(self._clock + speed * (t - self._last), self.duration)
+        self._last = t
+        s = self._clock / self.duration
         shape = s**3 * (10 - 15 * s + 6 * s * s)
-        rate = 30 * s * s * (1 - s) ** 2 / self.duration if 0.0 < s < 1.0 else 0.0
+        rate = speed * 30 * s * s * (1 - s) ** 2 / self.duration if 0.0 < s < 1.0 else 0.0
         return self.start + shape * self._delta, rate * self._delta
 
-    def done(self, t: float) -> bool:
-        return t >= self.t0 + self.duration
+    def done(self) -> bool:
+        return self._clock >= self.duration
 
 
 @dataclasses.dataclass
@@ -175,6 +180,7 @@ class PickAndPlace:
         self.phase_start = 0.0
         self.phase_origin = np.zeros(6)  # outputs when the phase began
         self.move: MinJerk | None = None
+        self.move_speed = 1.0  # of the move's clock against real time
         self.descent_goal: np.ndarray | None = None  # where the approach's second leg goes: down to the search start
         self.cans: list[CanRecord] = []
         self.current: CanRecord | None = None
@@ -436,7 +442,7 @@ class PickAndPlace:
         phase = self.phase
         if phase in (Phase.RETURN, Phase.TRANSPORT):  # joint-space moves: the robot's own position control
             reference, rate = self.move.at(t)
-            if self.move.done(t) and np.abs(feedback.q - self.move.goal).max() < 0.01:
+            if self.move.done() and np.abs(feedback.q - self.move.goal).max() < 0.01:
                 if phase == Phase.RETURN:
                     self._enter(Phase.PICK_DESCEND, feedback)
                 else:
@@ -444,14 +450,22 @@ class PickAndPlace:
             return Command(qdot=rate + 5.0 * (reference - feedback.q), gripper_on=self.gripper_on)
         controller = self.active
         if self.move is not None:
-            controller.constraints.track(*self.move.at(t))
+            # A move the arm cannot follow (the solver had to relax the outputs last cycle: a
+            # singularity or the joint limits ahead) slows down, else the outputs drift off the path:
+            # its clock runs at half the speed per relaxed cycle (never below MOVE_MIN_SPEED, so it
+            # still ends), and takes up real time again over MOVE_RESUME_TIME.
+            if controller.solver.softened:
+                self.move_speed = max(MOVE_MIN_SPEED, 0.5 * self.move_speed)
+            else:
+                self.move_speed = min(1.0, self.move_speed + self.dt / MOVE_RESUME_TIME)
+            controller.constraints.track(*self.move.at(t, self.move_speed))
         chi_u = self.chi_u if controller is self.place else None
         chi_u_dot = self.chi_u_dot if controller is self.place else None
         force = self.force_on_f2 if phase in CONTACT_PHASES else None
         result = self.last = controller.step(feedback.q, chi_u, chi_u_dot, force, self.dt)
         outputs = result.y
         travelled = abs(outputs[2] - self.phase_origin[2])
-        if phase == Phase.PICK_APPROACH and self.move.done(t) and self._close(outputs, self.move.goal):
+        if phase == Phase.PICK_APPROACH and self.move.done() and self._close(outputs, self.move.goal):
             self._enter(Phase.PICK_DESCEND, feedback)
         elif phase == Phase.PICK_DESCEND:
             if feedback.gripper_holding:
@@ -459,7 +473,7 @@ class PickAndPlace:
                 self._enter(Phase.PICK_LIFT, feedback)
             elif travelled > self.height_range[1] - self.height_range[0] + 0.05:
                 self._fail(feedback, f"no can to pick within {travelled:.3f} m of descent")
-        elif phase == Phase.PICK_LIFT and self.move.done(t):
+        elif phase == Phase.PICK_LIFT and self.move.done():
             if not feedback.gripper_holding:
                 self._fail(feedback, "the can was lost while lifting")
             elif self.estimator is None:
@@ -468,7 +482,7 @@ class PickAndPlace:
                 if self.stand_posture is None:
                     self.stand_posture = feedback.q.copy()
                 self._enter(Phase.TRANSPORT, feedback)
-        elif phase == Phase.APPROACH and self.move.done(t) and self._close(outputs, self.move.goal):
+        elif phase == Phase.APPROACH and self.move.done() and self._close(outputs, self.move.goal):
             if self.descent_goal is not None:
                 self.move = MinJerk(self.move.goal, self.descent_goal, t, s.approach_time)
                 self.descent_goal = None
@@ -490,7 +504,7 @@ class PickAndPlace:
                 self._fail(feedback, f"no {name} contact within {s.search_distance_xy} m")
         elif phase == Phase.RELEASE and not feedback.gripper_holding and elapsed > 0.2:
             self._enter(Phase.RETRACT, feedback)
-        elif phase == Phase.RETRACT and self.move.done(t):
+        elif phase == Phase.RETRACT and self.move.done():
             following = self.current.index + 1
             if following < len(self.pick_places):
                 self._begin_can(following, t)
