@@ -281,7 +281,8 @@ class PickAndPlace:
             goal[2] += s.retract_height
             self.move = MinJerk(y, goal, t, 1.0)
         elif phase == Phase.RETURN:
-            self.move = MinJerk(feedback.q, self._solve_pick(self._pick_approach_goal(self.stand_posture)), t, s.transport_time)
+            # The stand is fixed to the arm's base: the pick task needs no base pose.
+            self.move = MinJerk(feedback.q, self._solve(self.pick, self._pick_approach_goal(self.stand_posture), self.stand_posture), t, s.transport_time)
         elif phase == Phase.TRANSPORT:
             search = np.r_[self._search_start(), 0.0, POINT_DOWN]
             hover = search.copy()
@@ -355,30 +356,25 @@ class PickAndPlace:
         above = place[2] + self.height_range[1] + self.strategy.approach_clearance
         return self._unwrapped(np.array([place[0], place[1], above, y[3], *POINT_DOWN]), y)
 
-    def _solve_pick(self, goal: np.ndarray) -> np.ndarray:
-        """Arm joints that put the pick outputs at ``goal``: the pick task iterated on the model from the
-        posture after the first lift (the stand is fixed to the arm's base, so no base pose enters)."""
-        q = self.stand_posture.copy()
-        self._hold_all(self.pick, goal)
-        for _ in range(IK_ITERATIONS):
-            result = self.pick.step(q, None, None, None, IK_STEP)
-            if np.abs(result.y[:3] - goal[:3]).max() < IK_TOLERANCE:
-                break
-            q += result.qdot * IK_STEP
-        return q
-
     def _solve_place(self, goal: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
-        """Arm joints that put the place outputs at ``goal`` for the base where it is estimated now.
-
-        The place task itself (same constraints, limits and null-space objectives) iterated on the
-        model from ``start`` (default the preferred posture), so the solution lies in its family.
-        Falls back to the last configuration when the iterations end before the tolerance.
-        """
+        """Arm joints that put the place outputs at ``goal`` for the base where it is estimated now,
+        solved from ``start`` (default the preferred posture): see :meth:`_solve`."""
         q = np.array(self.strategy.posture if start is None else start, dtype=float)
-        self._hold_all(self.place, self._unwrapped(goal, self._outputs_at(self.place, q)))
-        zero = np.zeros(3)
+        return self._solve(self.place, self._unwrapped(goal, self._outputs_at(self.place, q)), q)
+
+    def _solve(self, controller: TaskController, goal: np.ndarray, start: np.ndarray) -> np.ndarray:
+        """Arm joints that put ``controller``'s outputs at ``goal`` (angles within pi of those at ``start``).
+
+        The task itself (same constraints, limits and null-space objectives; the place task with
+        the base standing where it is estimated now) iterated on the model from ``start``, so the
+        solution lies in its family. Falls back to the last configuration when the iterations end
+        before the tolerance.
+        """
+        q = np.array(start, dtype=float)
+        self._hold_all(controller, goal)
+        chi_u, chi_u_dot = (self.chi_u, np.zeros(3)) if controller is self.place else (None, None)
         for _ in range(IK_ITERATIONS):
-            result = self.place.step(q, self.chi_u, zero, None, IK_STEP)
+            result = controller.step(q, chi_u, chi_u_dot, None, IK_STEP)
             if np.abs(result.y[:3] - goal[:3]).max() < IK_TOLERANCE:
                 break
             q += result.qdot * IK_STEP
