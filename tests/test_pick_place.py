@@ -8,7 +8,8 @@ import pytest
 from mobitasc import cli
 from mobitasc.scenarios.config import load_scenario
 from mobitasc.scenarios.episode import run_episode
-from mobitasc.scenarios.pick_place import Phase, PickAndPlace
+from mobitasc._kernels import plate_force_kernel
+from mobitasc.scenarios.pick_place import MinJerk, Phase, PickAndPlace
 from mobitasc.sim import SimRobot
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
@@ -99,3 +100,115 @@ def test_run_command_and_a_bad_override(tmp_path, capsys):
     assert "placed 0 of 1 cans; outcome: time limit" in capsys.readouterr().out
     assert cli.main(["run", "--set", "camera.dely=0.3"]) == 2
     assert "sim.camera.dely: unknown key 'dely'" in capsys.readouterr().err
+
+
+def _run_until(robot, machine, feedback, done, limit=40.0):
+    """Step the episode until done(feedback) holds (or ``limit`` s of simulated time)."""
+    while feedback.time < limit and not done(feedback):
+        feedback = robot.exchange(machine.step(feedback))
+    return feedback
+
+
+def test_the_pick_measures_how_far_the_can_reaches_below_the_cup_and_the_z_search_is_short():
+    scenario = load_scenario(overrides=ONE_CAN)
+    robot = SimRobot(scenario.sim, seed=scenario.seed)
+    machine = PickAndPlace(scenario, robot.world.robot)
+    feedback = robot.start()
+    machine.start(feedback)
+    feedback = _run_until(robot, machine, feedback, lambda _: machine.phase == Phase.PICK_LIFT)
+    truth = robot.world.truth()
+    k = machine.current.index
+    bottom = truth.can_positions[k][2] - truth.can_heights[k] / 2  # the can still stands on the stand
+    assert machine.current.reach == pytest.approx(truth.tcp[2, 3] - bottom, abs=5e-4)
+    gap = machine.current.reach - truth.can_heights[k]
+    assert -5e-4 < gap < scenario.sim.gripper.capture_distance + 5e-4
+    # The z search starts with the can's bottom approach_clearance above the plate: it lasts
+    # about that distance at the search speed (plus the force build-up), not the height range.
+    feedback = _run_until(robot, machine, feedback, lambda _: machine.phase == Phase.CONTACT_Y)
+    (start,) = [t for t, name in machine.transitions if name == "contact_z"]
+    s = scenario.strategy
+    assert feedback.time - start < (s.approach_clearance + 0.005) / s.search_speed_z + 0.5
+
+
+def test_the_return_goes_straight_to_above_the_next_can():
+    metrics = run_episode(load_scenario(overrides=["cans.count=2", "time_limit=60"]))
+    assert metrics["success"]
+    names = [name for _, name in metrics["transitions"]]
+    assert names[names.index("return"):][:2] == ["return", "pick_descend"]
+    assert names.count("pick_approach") == 1
+
+
+def test_a_min_jerk_move_runs_on_its_own_clock():
+    move = MinJerk([0.0, 1.0], [1.0, 3.0], t0=2.0, duration=2.0)
+    position, rate = move.at(3.0)  # half way at real time: the closed form's midpoint
+    assert position == pytest.approx([0.5, 2.0]) and rate == pytest.approx([0.9375, 1.875])
+    position, rate = move.at(4.0, speed=0.5)  # a second at half speed: three quarters of the way
+    s = 0.75
+    assert position[0] == pytest.approx(s**3 * (10 - 15 * s + 6 * s * s))
+    assert rate[0] == pytest.approx(0.5 * 30 * s * s * (1 - s) ** 2 / 2.0)
+    assert not move.done()
+    position, rate = move.at(10.0)
+    assert move.done() and position == pytest.approx([1.0, 3.0]) and not rate.any()
+
+
+def test_a_move_the_arm_cannot_follow_slows_down():
+    scenario = load_scenario(overrides=ONE_CAN)
+    robot = SimRobot(scenario.sim, seed=scenario.seed)
+    machine = PickAndPlace(scenario, robot.world.robot)
+    feedback = robot.start()
+    machine.start(feedback)
+    feedback = _run_until(robot, machine, feedback, lambda f: f.time > 0.5)
+    assert machine.phase == Phase.PICK_APPROACH and machine.move_speed == 1.0
+    clock = machine.move._clock
+    machine.pick.solver.softened = True  # as if the last solve had to relax the outputs
+    feedback = robot.exchange(machine.step(feedback))
+    assert machine.move_speed == 0.5
+    assert machine.move._clock - clock == pytest.approx(0.5 * scenario.sim.control_period)
+    for _ in range(10):
+        machine.pick.solver.softened = True
+        feedback = robot.exchange(machine.step(feedback))
+    assert machine.move_speed == pytest.approx(0.1)  # never below a tenth: the move still ends
+    assert not machine.pick.solver.softened  # this pose is well inside the arm's reach
+    feedback = robot.exchange(machine.step(feedback))
+    assert machine.move_speed == pytest.approx(0.1 + scenario.sim.control_period / 0.1)  # taking up real time
+
+
+def _plate_force_reference(readings, inertia, alpha, tare_gains):
+    """The F/T steps of PickAndPlace._sense written out with numpy, one reading at a time."""
+    last, count, force, tare, out = np.full((3, 3), np.nan), 0, np.zeros(3), np.zeros(3), []
+    for wrench, (ix, iy), gain in zip(readings, inertia, tare_gains):
+        finite = wrench is not None and len(wrench) == 6 and np.all(np.isfinite(wrench))
+        if finite:
+            last[count % 3] = wrench[:3]
+            if count == 0:
+                last[1:] = wrench[:3]
+            median = np.median(last, axis=0) + (ix, iy, 0.0)
+            if count == 0:
+                force, tare = median.copy(), median.copy()
+            count += 1
+            force = force + alpha * (median - force)
+        if gain > 0:
+            tare = tare + gain * (force - tare)
+        out.append((count if finite else -1, force - tare))
+    return out
+
+
+def test_the_plate_force_kernel_equals_its_numpy_steps():
+    rng = np.random.default_rng(4)
+    readings = [rng.normal(0.0, 3.0, 6) for _ in range(40)]
+    readings[5] = None
+    readings[9][2] = np.nan
+    readings[13] = np.zeros(3)  # wrong length: no reading
+    readings[20][:3] += (0.0, 0.0, 40.0)  # a single spike: the median drops it
+    inertia = rng.normal(0.0, 0.5, (40, 2))
+    tare_gains = [0.004 if i < 25 else 0.0 for i in range(40)]  # the tare holds in contact
+    expected = _plate_force_reference(readings, inertia, 0.2, tare_gains)
+    last, count = np.full((3, 3), np.nan), 0
+    force, tare, contact, on_f2 = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6)
+    for wrench, (ix, iy), gain, (count_ref, contact_ref) in zip(readings, inertia, tare_gains, expected):
+        result = plate_force_kernel(np.empty(0) if wrench is None else wrench, last, count, ix, iy, 0.2, gain,
+                                    force, tare, contact, on_f2)
+        assert result == count_ref
+        count = result if result >= 0 else count
+        np.testing.assert_allclose(contact, contact_ref, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(on_f2[:3], -contact)
