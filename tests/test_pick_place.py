@@ -32,7 +32,11 @@ def test_one_can_is_placed_in_the_corner(one_can_episode):
     assert [name for _, name in metrics["transitions"]] == PAPER_ORDER
     for name in ("metrics.json", "log.csv", "scenario.yaml", "forces.png", "velocities.png", "base_path.png"):
         assert (out / name).stat().st_size > 0
-    assert json.loads((out / "metrics.json").read_text())["cans_placed"] == 1
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["cans_placed"] == 1
+    # The drawn start of the base, as the world drew it from the seed (so a run can be told apart).
+    world = SimRobot(load_scenario(overrides=ONE_CAN).sim, seed=metrics["seed"]).world
+    assert saved["start_offset"] == world.start_offset.tolist() and any(saved["start_offset"])
 
 
 def test_transitions_follow_the_force_thresholds(one_can_episode):

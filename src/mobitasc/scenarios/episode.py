@@ -137,7 +137,10 @@ def check_link(scenario: Scenario, link: str) -> None:
 
 def sim_metrics(world, scenario: Scenario) -> dict:
     """Metrics only the simulator's truth gives, taken on the robot's side as the episode ends."""
-    return world.safety.metrics(world, scenario.strategy.safety_force)  # truth: max force, joint limits, cans lost
+    return {
+        **world.safety.metrics(world, scenario.strategy.safety_force),  # truth: max force, joint limits, cans lost
+        "start_offset": world.start_offset.tolist(),  # the base's drawn start (x m, y m, yaw rad) from the nominal one
+    }
 
 
 @dataclasses.dataclass
