@@ -16,6 +16,15 @@ ONE_CAN = ["cans.count=1", "time_limit=40"]
 PAPER_ORDER = ["pick_approach", "pick_descend", "pick_lift", "transport", "approach", "contact_z", "contact_y", "contact_x", "release", "retract", "done"]
 
 
+def _started(scenario):
+    """The simulated robot and the strategy for ``scenario``, started: (robot, machine, first feedback)."""
+    robot = SimRobot(scenario.sim, seed=scenario.seed)
+    machine = PickAndPlace(scenario, robot.world.robot)
+    feedback = robot.start()
+    machine.start(feedback)
+    return robot, machine, feedback
+
+
 @pytest.fixture(scope="module")
 def one_can_episode(tmp_path_factory):
     out = tmp_path_factory.mktemp("episode")
@@ -78,10 +87,7 @@ def test_the_far_can_is_reached_near_the_preferred_posture():
 
 def test_a_search_without_contact_ends_in_a_safe_hold_with_the_can():
     scenario = load_scenario(overrides=ONE_CAN + ["strategy.search_distance_z=0.01"])
-    robot = SimRobot(scenario.sim, seed=scenario.seed)
-    machine = PickAndPlace(scenario, robot.world.robot)
-    feedback = robot.start()
-    machine.start(feedback)
+    robot, machine, feedback = _started(scenario)
     hold_z = None
     while feedback.time < 30 and not (machine.phase == Phase.SAFE_HOLD and feedback.time - machine.phase_start > 1.5):
         feedback = robot.exchange(machine.step(feedback))
@@ -115,10 +121,7 @@ def _run_until(robot, machine, feedback, done, limit=40.0):
 
 def test_the_pick_measures_how_far_the_can_reaches_below_the_cup_and_the_z_search_is_short():
     scenario = load_scenario(overrides=ONE_CAN)
-    robot = SimRobot(scenario.sim, seed=scenario.seed)
-    machine = PickAndPlace(scenario, robot.world.robot)
-    feedback = robot.start()
-    machine.start(feedback)
+    robot, machine, feedback = _started(scenario)
     feedback = _run_until(robot, machine, feedback, lambda _: machine.phase == Phase.PICK_LIFT)
     truth = robot.world.truth()
     k = machine.current.index
@@ -157,10 +160,7 @@ def test_a_min_jerk_move_runs_on_its_own_clock():
 
 def test_a_move_the_arm_cannot_follow_slows_down():
     scenario = load_scenario(overrides=ONE_CAN)
-    robot = SimRobot(scenario.sim, seed=scenario.seed)
-    machine = PickAndPlace(scenario, robot.world.robot)
-    feedback = robot.start()
-    machine.start(feedback)
+    robot, machine, feedback = _started(scenario)
     feedback = _run_until(robot, machine, feedback, lambda f: f.time > 0.5)
     assert machine.phase == Phase.PICK_APPROACH and machine.move_speed == 1.0
     clock = machine.move._clock

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from mobitasc.sim import _kernels as K
-from mobitasc.sim.paths import RandomPathConfig, RandomSmoothPath, _warp
+from mobitasc.sim._kernels import warp_kernel
+from mobitasc.sim.paths import RandomPathConfig, RandomSmoothPath
 from mobitasc.sim.servo import JointServo, ServoConfig
 
 
@@ -42,7 +43,7 @@ def test_random_path_kernel_matches_python_loop():
     path = RandomSmoothPath(RandomPathConfig(), np.random.default_rng(5))
     c, out = path.config, np.empty((3, 3))
     for t in np.linspace(0.0, 12.0, 3001):
-        g, dg, ddg = _warp(float(t), c.start_time, c.ramp_time)
+        g, dg, ddg = warp_kernel(float(t), c.start_time, c.ramp_time)
         expected = np.empty((3, 3))
         for i in range(3):
             position, rate, curvature = path._offset[i], 0.0, 0.0

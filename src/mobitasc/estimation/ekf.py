@@ -20,7 +20,6 @@ from mobitasc.estimation.config import EstimatorConfig
 from mobitasc.estimation.model import N_STATES, PSI, Discretization, PlanarBaseModel, measurement_noise
 
 
-
 def gate_threshold(probability: float, dof: int = 3) -> float:
     """Chi-square quantile for the innovation gate; infinite (no gating) at probability 1."""
     return math.inf if probability >= 1.0 else float(stats.chi2.ppf(probability, dof))

@@ -282,7 +282,7 @@ class PickAndPlace:
             self.move = MinJerk(y, goal, t, 1.0)
         elif phase == Phase.RETURN:
             # The stand is fixed to the arm's base: the pick task needs no base pose.
-            self.move = MinJerk(feedback.q, self._solve(self.pick, self._pick_approach_goal(self.stand_posture), self.stand_posture), t, s.transport_time)
+            self.move = MinJerk(feedback.q, self._solve(self.pick, self._pick_approach_goal(self._outputs_at(self.pick, self.stand_posture)), self.stand_posture), t, s.transport_time)
         elif phase == Phase.TRANSPORT:
             search = np.r_[self._search_start(), 0.0, POINT_DOWN]
             hover = search.copy()
@@ -296,7 +296,7 @@ class PickAndPlace:
             self.phase_origin[:] = y
             place = self.pick_places[self.current.index]
             if phase == Phase.PICK_APPROACH:
-                self.move = MinJerk(y, self._pick_approach_goal(feedback.q), t, s.transport_time)
+                self.move = MinJerk(y, self._pick_approach_goal(y), t, s.transport_time)
                 self._hold_all(self.pick, y)
             elif phase == Phase.PICK_DESCEND:
                 self.gripper_on = True
@@ -349,9 +349,9 @@ class PickAndPlace:
                 self._hold_all(self.place, y)
                 self.move = None
 
-    def _pick_approach_goal(self, q: np.ndarray) -> np.ndarray:
-        """Pick outputs above the current can's place, the cup clear of the tallest can; the TCP's yaw as at ``q``."""
-        y = self._outputs_at(self.pick, q)
+    def _pick_approach_goal(self, y: np.ndarray) -> np.ndarray:
+        """Pick outputs above the current can's place, the cup clear of the tallest can; the TCP's yaw
+        as in the pick outputs ``y``, the angles within pi of them."""
         place = self.pick_places[self.current.index]
         above = place[2] + self.height_range[1] + self.strategy.approach_clearance
         return self._unwrapped(np.array([place[0], place[1], above, y[3], *POINT_DOWN]), y)

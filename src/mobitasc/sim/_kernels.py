@@ -55,7 +55,7 @@ def servo_kernel(ref, queue, head, limits, fractions, dv, period, ff, velocity, 
 
 @njit(cache=True)
 def warp_kernel(t, start, ramp):
-    """Eased time g(t) and its first two derivatives (sim.paths._warp)."""
+    """Eased time g(t) of the paths (a half-cosine ramp of the rate from 0 to 1 over ``ramp`` s after ``start``) and its first two derivatives."""
     tau = t - start
     if tau <= 0.0:
         return 0.0, 0.0, 0.0

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from mobitasc.sim._kernels import random_path_kernel
+from mobitasc.sim._kernels import random_path_kernel, warp_kernel
 from mobitasc.sim.validate import check_positive, check_range
 
 
@@ -33,21 +33,6 @@ class BasePath:
         self.state(t, out)
         out[0] += shift
         return out
-
-
-def _warp(t: float, start: float, ramp: float) -> tuple[float, float, float]:
-    """Eased time g(t) and its first two derivatives."""
-    tau = t - start
-    if tau <= 0.0:
-        return 0.0, 0.0, 0.0
-    if tau < ramp:
-        phase = math.pi * tau / ramp
-        return (
-            0.5 * tau - ramp / (2 * math.pi) * math.sin(phase),
-            0.5 * (1 - math.cos(phase)),
-            0.5 * math.pi / ramp * math.sin(phase),
-        )
-    return tau - 0.5 * ramp, 1.0, 0.0
 
 
 def path_extremes(
@@ -123,7 +108,7 @@ class FigureEight(BasePath):
 
     def state(self, t: float, out: np.ndarray) -> np.ndarray:
         c = self.config
-        g, dg, ddg = _warp(t, c.start_time, c.ramp_time)
+        g, dg, ddg = warp_kernel(t, c.start_time, c.ramp_time)
         w = self._omega
         th, dth, ddth = w * g, w * dg, w * ddg
         s1, c1, s2, c2 = math.sin(th), math.cos(th), math.sin(2 * th), math.cos(2 * th)
