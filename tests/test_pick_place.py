@@ -9,7 +9,7 @@ from mobitasc import cli
 from mobitasc.scenarios.config import load_scenario
 from mobitasc.scenarios.episode import run_episode
 from mobitasc._kernels import plate_force_kernel
-from mobitasc.scenarios.pick_place import MinJerk, Phase, PickAndPlace
+from mobitasc.scenarios.pick_place import MIN_APPROACH_TIME, MinJerk, Phase, PickAndPlace
 from mobitasc.sim import SimRobot
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
@@ -86,7 +86,7 @@ def test_the_far_can_is_reached_near_the_preferred_posture():
 
 
 def test_a_search_without_contact_ends_in_a_safe_hold_with_the_can():
-    scenario = load_scenario(overrides=ONE_CAN + ["strategy.search_distance_z=0.01"])
+    scenario = load_scenario(overrides=ONE_CAN + ["strategy.search_distance_z=0.005"])
     robot, machine, feedback = _started(scenario)
     hold_z = None
     while feedback.time < 30 and not (machine.phase == Phase.SAFE_HOLD and feedback.time - machine.phase_start > 1.5):
@@ -94,7 +94,7 @@ def test_a_search_without_contact_ends_in_a_safe_hold_with_the_can():
         if machine.phase == Phase.SAFE_HOLD and hold_z is None:
             hold_z = machine.last.y[2]
     assert machine.phase == Phase.SAFE_HOLD
-    assert machine.outcome == "no z contact within 0.01 m"
+    assert machine.outcome == "no z contact within 0.005 m"
     assert robot.world.truth().held_can == 0  # kept holding
     assert machine.last.y[2] > hold_z + 0.04  # retracted (by retract_height, 5 cm)
 
@@ -129,12 +129,38 @@ def test_the_pick_measures_how_far_the_can_reaches_below_the_cup_and_the_z_searc
     assert machine.current.reach == pytest.approx(truth.tcp[2, 3] - bottom, abs=5e-4)
     gap = machine.current.reach - truth.can_heights[k]
     assert -5e-4 < gap < scenario.sim.gripper.capture_distance + 5e-4
-    # The z search starts with the can's bottom approach_clearance above the plate: it lasts
+    # The z search starts with the can's bottom search_clearance above the plate: it lasts
     # about that distance at the search speed (plus the force build-up), not the height range.
     feedback = _run_until(robot, machine, feedback, lambda _: machine.phase == Phase.CONTACT_Y)
     (start,) = [t for t, name in machine.transitions if name == "contact_z"]
     s = scenario.strategy
-    assert feedback.time - start < (s.approach_clearance + 0.005) / s.search_speed_z + 0.5
+    assert feedback.time - start < (s.search_clearance + 0.005) / s.search_speed_z + 0.3
+
+
+def test_the_approach_moves_at_its_speed_and_ends_with_the_can_just_above_the_plate():
+    scenario = load_scenario(overrides=ONE_CAN)
+    s = scenario.strategy
+    robot, machine, feedback = _started(scenario)
+    legs = []
+    while feedback.time < 40.0 and machine.phase != Phase.CONTACT_Z:
+        if machine.phase == Phase.APPROACH and (not legs or legs[-1] is not machine.move):
+            legs.append(machine.move)
+        feedback = robot.exchange(machine.step(feedback))
+    # Level to above the search start (the few centimetres the base drove during the transport),
+    # then down: each at approach_speed on average, none shorter than MIN_APPROACH_TIME.
+    assert len(legs) == 2
+    for leg in legs:
+        distance = np.linalg.norm(leg.goal[:3] - leg.start[:3])
+        assert leg.duration == pytest.approx(max(MIN_APPROACH_TIME, distance / s.approach_speed))
+    assert legs[0].duration < legs[1].duration
+    (start,) = [t for t, name in machine.transitions if name == "approach"]
+    assert feedback.time - start < legs[0].duration + legs[1].duration + 0.5
+    # Where the z search starts, the held can's bottom is search_clearance above the plate (truth).
+    truth = robot.world.truth()
+    k = machine.current.index
+    corner = truth.plate_corner
+    centre = corner[:3, :3].T @ (truth.can_positions[k] - corner[:3, 3])
+    assert centre[2] - truth.can_heights[k] / 2 == pytest.approx(s.search_clearance, abs=0.002)
 
 
 def test_the_return_goes_straight_to_above_the_next_can():

@@ -51,10 +51,11 @@ class StrategyConfig:
     search_speed_xy: float = 0.01  # m/s, [0.002, 0.1]
     search_distance_z: float = 0.15  # m of travel before a z search gives up, [0.005, 0.3]
     search_distance_xy: float = 0.25  # m of travel before an xy search gives up, [0.005, 0.5]
-    approach_clearance: float = 0.02  # m between the held can's bottom and the plate top at the end of state 2 (and between the cup and the tallest can on the stand before the guarded pick), [0.005, 0.2]
-    approach_margin: float = 0.015  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
+    approach_clearance: float = 0.02  # m the held can's bottom clears the tallest can on the plate while hovering in state 2 (and the cup the tallest can on the stand before the guarded pick), [0.005, 0.2]
+    search_clearance: float = 0.008  # m between the held can's bottom and the plate top where state 2 ends and the guarded z search starts, [0.002, 0.1]
+    approach_margin: float = 0.01  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
     transport_time: float = 2.0  # s for each long move: the return to the stand, the approach above a can there, and the state-2 joint-space move, [0.5, 30]
-    approach_time: float = 1.0  # s for the state-2 move in f1 down to the approach pose, [0.2, 30]
+    approach_speed: float = 0.15  # m/s, mean speed of each state-2 move in f1 (level to above the search start, then down to it), [0.01, 1]
     lift_time: float = 1.0  # s for the vertical lift after the pick and the retract after the release, [0.2, 30]
     impedance_mass: float = 1.0  # M of the position impedances, kg, (0, 100]
     impedance_damping: float = 60.0  # D, N s/m, [0, 1e4]
@@ -88,9 +89,10 @@ class StrategyConfig:
         _check("strategy.search_distance_z", self.search_distance_z, 0.005, 0.3, " m")
         _check("strategy.search_distance_xy", self.search_distance_xy, 0.005, 0.5, " m")
         _check("strategy.approach_clearance", self.approach_clearance, 0.005, 0.2, " m")
+        _check("strategy.search_clearance", self.search_clearance, 0.002, 0.1, " m")
         _check("strategy.approach_margin", self.approach_margin, 0.0, 0.2, " m")
         _check("strategy.transport_time", self.transport_time, 0.5, 30.0, " s")
-        _check("strategy.approach_time", self.approach_time, 0.2, 30.0, " s")
+        _check("strategy.approach_speed", self.approach_speed, 0.01, 1.0, " m/s")
         _check("strategy.lift_time", self.lift_time, 0.2, 30.0, " s")
         _check("strategy.impedance_mass", self.impedance_mass, 1e-6, 100.0, " kg")
         _check("strategy.impedance_damping", self.impedance_damping, 0.0, 1e4, " N s/m")

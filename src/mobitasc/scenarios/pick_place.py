@@ -59,6 +59,7 @@ BASE_SENSORS = ("imu", "wheel", "camera")
 TARE_TIME = 1.0  # s: out of contact the tare follows the plate reading this slowly, so a collision still shows
 IK_STEP, IK_ITERATIONS, IK_TOLERANCE = 0.01, 2000, 1e-4  # s, -, m: the place task iterated on the model
 MOVE_MIN_SPEED, MOVE_RESUME_TIME = 0.1, 0.1  # -, s: a slowed Cartesian move's clock (see PickAndPlace.step)
+MIN_APPROACH_TIME = 0.25  # s: the shortest state-2 move (it also turns the TCP with the base's heading)
 ESTIMATOR_PERIOD = 0.01  # s: the base estimate the controller uses is refreshed at the IMU rate
 
 
@@ -287,9 +288,14 @@ class PickAndPlace:
             search = np.r_[self._search_start(), 0.0, POINT_DOWN]
             hover = search.copy()
             hover[2] = self._hover_height()
-            # The hover configuration solved from the search start's: the approach's descent then
-            # stays in one family of solutions, away from the limits the search start keeps clear of.
-            self.move = MinJerk(feedback.q, self._solve_place(hover, self._solve_place(search)), t, s.transport_time)
+            # The hover configuration solved from one that holds the can's bottom approach_clearance
+            # above the plate: the approach's descent then stays in one family of solutions, away
+            # from the limits near the plate. (Solved from the lower search start itself, the
+            # family changed for some base poses, and the joint-space path from the stand swept
+            # the held can through the plate's border: 2 cans lost in 100 episodes, none before.)
+            above_search = search.copy()
+            above_search[2] += s.approach_clearance - s.search_clearance
+            self.move = MinJerk(feedback.q, self._solve_place(hover, self._solve_place(above_search)), t, s.transport_time)
         elif phase in (Phase.PICK_APPROACH, Phase.PICK_DESCEND, Phase.PICK_LIFT):
             self.active = self.pick
             y = self._outputs(self.pick, feedback)
@@ -317,7 +323,7 @@ class PickAndPlace:
                 search = np.r_[self._search_start(), 0.0, POINT_DOWN]
                 hover = search.copy()
                 hover[2] = self._hover_height()
-                self.move = MinJerk(y, self._unwrapped(hover, y), t, s.approach_time)
+                self.move = self._approach_move(y, self._unwrapped(hover, y), t)
                 self.descent_goal = self._unwrapped(search, y)
                 self._hold_all(self.place, y)
             elif phase == Phase.CONTACT_Z:
@@ -348,6 +354,12 @@ class PickAndPlace:
             elif phase == Phase.DONE:
                 self._hold_all(self.place, y)
                 self.move = None
+
+    def _approach_move(self, start: np.ndarray, goal: np.ndarray, t: float) -> MinJerk:
+        """A state-2 move in f1 at approach_speed on average: the level leg is often only the few
+        centimetres the base drove during the transport, the descent a dozen."""
+        distance = math.dist(start[:3], goal[:3])
+        return MinJerk(start, goal, t, max(MIN_APPROACH_TIME, distance / self.strategy.approach_speed))
 
     def _pick_approach_goal(self, y: np.ndarray) -> np.ndarray:
         """Pick outputs above the current can's place, the cup clear of the tallest can; the TCP's yaw
@@ -402,8 +414,8 @@ class PickAndPlace:
         previous = [c.placed_position for c in self.cans if c.placed_position is not None]
         y = clear if not previous else previous[-1][1] + self.radius_max + clear
         # Reached straight down from the hover height, inside the borders, with the can's bottom
-        # approach_clearance above the plate: the guarded z search is short.
-        z = self.current.reach + s.approach_clearance
+        # search_clearance above the plate: the guarded z search is short.
+        z = self.current.reach + s.search_clearance
         return np.array([clear, y, z])
 
     def _hover_height(self) -> float:
@@ -480,7 +492,7 @@ class PickAndPlace:
                 self._enter(Phase.TRANSPORT, feedback)
         elif phase == Phase.APPROACH and self.move.done() and self._close(outputs, self.move.goal):
             if self.descent_goal is not None:
-                self.move = MinJerk(self.move.goal, self.descent_goal, t, s.approach_time)
+                self.move = self._approach_move(self.move.goal, self.descent_goal, t)
                 self.descent_goal = None
             else:
                 self._enter(Phase.CONTACT_Z, feedback)
