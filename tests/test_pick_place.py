@@ -8,9 +8,10 @@ import pytest
 from mobitasc import cli
 from mobitasc.scenarios.config import load_scenario
 from mobitasc.scenarios.episode import run_episode
-from mobitasc._kernels import plate_force_kernel
+from mobitasc._kernels import SENSED_SIZE, plate_force_kernel, sense_kernel, sensed_views
 from mobitasc.scenarios.pick_place import MIN_APPROACH_TIME, MinJerk, Phase, PickAndPlace
 from mobitasc.sim import SimRobot
+from mobitasc.spatial import planar_rotation, wrap_angle
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
 PAPER_ORDER = ["pick_approach", "pick_descend", "pick_lift", "transport", "approach", "contact_z", "contact_y", "contact_x", "release", "retract", "done"]
@@ -242,3 +243,33 @@ def test_the_plate_force_kernel_equals_its_numpy_steps():
         count = result if result >= 0 else count
         np.testing.assert_allclose(contact, contact_ref, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(on_f2[:3], -contact)
+
+
+def test_the_sense_kernel_smooths_the_pose_and_adds_the_plate_inertia():
+    rng = np.random.default_rng(7)
+    mass, alpha, gain, dt = 1.3, 0.2, 0.08, 0.004
+    sensed = np.zeros(SENSED_SIZE)
+    views = sensed_views(sensed)
+    views["ft_last"][:] = np.nan
+    chi_u = np.array([0.5, -0.2, np.pi - 0.01])
+    views["chi_u"][:] = chi_u
+    readings, inertia, count = [], [], 0
+    for k in range(30):
+        # The estimate's yaw crosses pi: the error is the short way round.
+        estimate = np.array([0.5, -0.2, -np.pi + 0.02]) + rng.normal(0.0, 0.01, 3)
+        rate, acceleration = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 2.0, 2)
+        views["estimate"][:], views["chi_u_dot"][:], views["base_acceleration"][:] = estimate, rate, acceleration
+        smooth = k != 4  # no estimator yet: chi_u stays
+        if smooth:
+            error = estimate - chi_u
+            error[2] = wrap_angle(error[2])
+            chi_u = chi_u + rate * dt + gain * (error - rate * dt)
+        inertia.append(mass * planar_rotation(chi_u[2]).T @ acceleration)
+        readings.append(rng.normal(0.0, 3.0, 6))
+        count = sense_kernel(readings[-1], sensed, count, mass, alpha, 0.004, gain, dt, smooth)
+        np.testing.assert_allclose(views["chi_u"], chi_u, rtol=0, atol=1e-12)
+        assert abs(chi_u[2] - np.pi) < 0.1 or abs(chi_u[2] + np.pi) < 0.1
+    expected = _plate_force_reference(readings, inertia, alpha, [0.004] * len(readings))
+    assert count == expected[-1][0]
+    np.testing.assert_allclose(views["contact_force"], expected[-1][1], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(views["force_on_f2"][:3], -views["contact_force"])

@@ -42,7 +42,7 @@ import math
 
 import numpy as np
 
-from mobitasc._kernels import plate_force_kernel
+from mobitasc._kernels import SENSED_SIZE, sense_kernel, sensed_views
 from mobitasc.estimation import BaseEstimator
 from mobitasc.interface import Command, Feedback
 from mobitasc.robots import ARM_JOINTS
@@ -156,13 +156,17 @@ class PickAndPlace:
             np.array([stand.center[0] + (i - 0.5 * (cans.count - 1)) * cans.spacing, stand.center[1], stand.top]) for i in range(cans.count)
         ]
         self.estimator: BaseEstimator | None = None
-        self.chi_u = np.zeros(3)  # the base pose the controller uses (smoothed estimate)
-        self.estimate = np.zeros(3)  # the estimator's latest base pose
-        self.chi_u_dot = np.zeros(3)
-        self.base_acceleration = np.zeros(2)
+        # What _sense keeps from cycle to cycle, views of one buffer for its compiled step (sense_kernel).
+        self._sensed = np.zeros(SENSED_SIZE)
+        views = sensed_views(self._sensed)
+        self.chi_u = views["chi_u"]  # the base pose the controller uses (smoothed estimate)
+        self.estimate = views["estimate"]  # the estimator's latest base pose
+        self.chi_u_dot = views["chi_u_dot"]
+        self.base_acceleration = views["base_acceleration"]
         self.next_estimate = 0.0
-        self.force = np.zeros(3)  # low-pass plate force (plate frame), N, inertia-compensated
-        self._ft_last = np.full((3, 3), np.nan)  # the last three finite F/T forces: a median drops single spikes
+        self.force = views["force"]  # low-pass plate force (plate frame), N, inertia-compensated
+        self._ft_last = views["ft_last"]  # the last three finite F/T forces: a median drops single spikes
+        self._ft_last[:] = np.nan
         self._ft_count = 0
         self._no_wrench = np.empty(0)
         tau = self.strategy.force_filter
@@ -172,9 +176,9 @@ class PickAndPlace:
         self._pose_gain = 1.0 if tau <= 0 else min(1.0, self.dt / tau)
         self.ft_missing = 0  # consecutive cycles without a finite F/T reading
         self.pose_sigma = math.inf  # m, the base estimate's position uncertainty (1 sigma)
-        self.tare = np.zeros(3)
-        self.contact_force = np.zeros(3)  # tared plate force (plate frame), N: what the can (or a collision) puts on the plate
-        self.force_on_f2 = np.zeros(6)
+        self.tare = views["tare"]
+        self.contact_force = views["contact_force"]  # tared plate force (plate frame), N: what the can (or a collision) puts on the plate
+        self.force_on_f2 = views["force_on_f2"]
         self.sliding_force = np.zeros(3)  # mean force while an xy search slides, before any contact: friction
         self.sliding_samples = 0
         self.phase = Phase.PICK_APPROACH
@@ -224,28 +228,19 @@ class PickAndPlace:
                 self.base_acceleration[:] = state.acceleration
                 self.pose_sigma = math.sqrt(max(state.covariance[0, 0], state.covariance[1, 1]))
                 self.next_estimate = feedback.time + ESTIMATOR_PERIOD
-            # Each camera frame corrects the estimate by a step; the controller follows the
-            # estimate's rate at once and its corrections over pose_smoothing seconds, so that a
-            # step does not jerk a can that is in contact.
-            chi_u, estimate, gain, dt = self.chi_u, self.estimate, self._pose_gain, self.dt
-            for i, rate in enumerate(self.chi_u_dot.tolist()):  # three floats: cheaper than numpy calls
-                error = estimate[i] - chi_u[i]
-                if i == 2:
-                    error = wrap_angle(error)
-                chi_u[i] += rate * dt + gain * (error - rate * dt)
-        # The F/T reading, in one compiled call: the median of the last three finite forces (drops
-        # single spikes), plus the plate's inertia that the sensor also feels (reading -m a, added
-        # back in plate axes), low-passed; out of contact, drift and what the inertia compensation
-        # misses go into the tare (slowly: a sudden push does not). The contact force is the tared
-        # force; the force the environment puts on f2 (the can) is minus the plate's share.
-        c, s = math.cos(self.chi_u[2]), math.sin(self.chi_u[2])
-        ax, ay = self.base_acceleration
-        mass = self.plate_mass
-        count = plate_force_kernel(
-            self._no_wrench if feedback.wrench is None else np.asarray(feedback.wrench, dtype=float), self._ft_last, self._ft_count,
-            mass * (c * ax + s * ay), mass * (-s * ax + c * ay), self._force_alpha,
-            0.0 if self.phase in CONTACT_PHASES else self._tare_gain,
-            self.force, self.tare, self.contact_force, self.force_on_f2,
+        # The rest is one compiled call. Each camera frame corrects the estimate by a step; the
+        # controller follows the estimate's rate at once and its corrections over pose_smoothing
+        # seconds, so that a step does not jerk a can that is in contact. The F/T reading: the
+        # median of the last three finite forces (drops single spikes), plus the plate's inertia
+        # that the sensor also feels (reading -m a, added back in plate axes), low-passed; out of
+        # contact, drift and what the inertia compensation misses go into the tare (slowly: a
+        # sudden push does not). The contact force is the tared force; the force the environment
+        # puts on f2 (the can) is minus the plate's share.
+        wrench = feedback.wrench
+        count = sense_kernel(
+            self._no_wrench if wrench is None else np.asarray(wrench, dtype=float), self._sensed, self._ft_count, self.plate_mass,
+            self._force_alpha, 0.0 if self.phase in CONTACT_PHASES else self._tare_gain, self._pose_gain, self.dt,
+            self.estimator is not None,
         )
         if count < 0:
             self.ft_missing += 1
