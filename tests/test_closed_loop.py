@@ -164,3 +164,32 @@ def test_track_moves_position_references_only(arm_fixed):
     assert np.allclose(params[[0, 1, 3, 4, 5], 6], reference[[0, 1, 3, 4, 5]])
     assert np.allclose(params[[0, 1, 3, 4, 5], 7], 0.02)
     assert params[2, 7] == -0.01  # the velocity search keeps its own rate
+
+
+def test_the_track_kernel_equals_boolean_indexing_and_rejects_bad_values():
+    from mobitasc._kernels import track_kernel
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        params = rng.normal(size=(6, 8))
+        positional = rng.random(6) < 0.5
+        reference, rate = rng.normal(size=6), rng.normal(size=6)
+        expected = params.copy()
+        expected[positional, 6], expected[positional, 7] = reference[positional], rate[positional]
+        assert track_kernel(params, positional, reference, rate)
+        assert np.array_equal(params, expected)
+        before = params.copy()
+        reference[rng.integers(6)] = rng.choice([np.nan, np.inf])
+        assert not track_kernel(params, positional, reference, rate)
+        assert not track_kernel(params, positional, rate[:5], rate[:5])
+        assert np.array_equal(params, before)  # nothing written
+
+
+def test_track_rejects_non_finite_or_missing_values(arm_fixed):
+    from mobitasc.task.spec import TaskSpecError
+
+    controller = holding_controller(shelf_corner_task(arm_fixed))
+    with pytest.raises(TaskSpecError, match="finite"):
+        controller.constraints.track(np.full(6, np.nan), np.zeros(6))
+    with pytest.raises(TaskSpecError, match="6 finite values"):
+        controller.constraints.track(np.zeros(5), np.zeros(5))

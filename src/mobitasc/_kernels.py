@@ -82,6 +82,24 @@ def constraint_kernel(params, y, force, dt, rotational, yd_dot, integral):
         params[i, 6] = ref + rate * dt
 
 
+
+@njit(cache=True)
+def track_kernel(params, positional, reference, rate):
+    """Reference and rate (params columns 6, 7) of the positional rows from ``reference``, ``rate``.
+
+    Returns False, writing nothing, unless both hold one finite value per row.
+    """
+    m = positional.size
+    if reference.size != m or rate.size != m:
+        return False
+    for i in range(m):
+        if not (math.isfinite(reference[i]) and math.isfinite(rate[i])):
+            return False
+    for i in range(m):
+        if positional[i]:
+            params[i, 6] = reference[i]
+            params[i, 7] = rate[i]
+    return True
 @njit(cache=True)
 def _cholesky(gram, lower):
     """Lower Cholesky factor of a symmetric matrix into ``lower``; False if not positive definite."""

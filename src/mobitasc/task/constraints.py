@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from mobitasc._kernels import constraint_kernel
+from mobitasc._kernels import constraint_kernel, track_kernel
 from mobitasc.task.spec import ROTATIONAL, TaskSpec, TaskSpecError
 
 
@@ -183,11 +183,8 @@ class ConstraintBank:
         ``reference`` and ``rate`` hold one value per output; outputs under velocity or force
         control keep theirs. Nothing is reset.
         """
-        if not (np.all(np.isfinite(reference)) and np.all(np.isfinite(rate))):
-            raise TaskSpecError(f"reference: {reference!r}, rate {rate!r} must be finite")
-        rows = self._positional
-        self.params[rows, _REF] = reference[rows]
-        self.params[rows, _RATE] = rate[rows]
+        if not track_kernel(self.params, self._positional, reference, rate):
+            raise TaskSpecError(f"reference: {reference!r}, rate {rate!r} must be {self._positional.size} finite values each")
 
     def reset(self) -> None:
         """Zero every output's velocity state and integral."""
