@@ -184,3 +184,19 @@ def test_qp_kernels_equal_numpy_references():
         active = np.zeros(n, dtype=bool)
         active_bounds_kernel(x, lower, upper, active)
         assert np.array_equal(active, (x >= upper - tolerance) | (x <= lower + tolerance))
+
+
+def test_plane_distance_kernel_equals_numpy():
+    import pinocchio as pin
+
+    from mobitasc._kernels import plane_distance_kernel
+
+    rng = np.random.default_rng(8)
+    normal = np.empty(3)
+    for _ in range(200):
+        plane = pin.SE3.Random()
+        local_normal, point, plane_point = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        distance = plane_distance_kernel(plane.rotation, local_normal, point, plane_point, normal)
+        expected_normal = plane.rotation @ local_normal
+        np.testing.assert_allclose(normal, expected_normal, rtol=1e-12, atol=1e-15)
+        assert distance == pytest.approx(expected_normal @ (point - plane_point), rel=1e-12, abs=1e-15)

@@ -100,6 +100,16 @@ def track_kernel(params, positional, reference, rate):
             params[i, 6] = reference[i]
             params[i, 7] = rate[i]
     return True
+
+
+@njit(cache=True)
+def plane_distance_kernel(plane_rotation, local_normal, point, plane_point, normal):
+    """normal = plane_rotation local_normal (the plane's normal in the world); returns the signed
+    distance normal . (point - plane_point). np.dot, as numpy's @ on these shapes: the same BLAS calls."""
+    np.dot(plane_rotation, local_normal, normal)
+    return np.dot(normal, point - plane_point)
+
+
 @njit(cache=True)
 def _cholesky(gram, lower):
     """Lower Cholesky factor of a symmetric matrix into ``lower``; False if not positive definite."""

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from mobitasc._kernels import plane_distance_kernel
 from mobitasc.task.chain import FeatureChain
 from mobitasc.task.spec import TaskSpecError
 
@@ -63,14 +64,15 @@ class PlaneClearance:
         self.gain = gain
         self.distance = math.inf
         self.qdot_0 = np.zeros(len(chain.controlled))
+        self._world_normal = np.zeros(3)
 
     def _distance_and_normal(self) -> tuple[float, np.ndarray]:
         """Signed distance of the point from the plane (m) and the plane normal in the world."""
         model, data = self.chain.model, self.chain.data
         point = pin.updateFramePlacement(model, data, self.point_frame).translation
         plane = pin.updateFramePlacement(model, data, self.plane_frame)
-        normal = plane.rotation @ self.normal
-        return float(normal @ (point - plane.act(self.point))), normal
+        distance = plane_distance_kernel(plane.rotation, self.normal, point, plane.act(self.point), self._world_normal)
+        return distance, self._world_normal
 
     def velocity(self) -> np.ndarray:
         self.distance, normal = self._distance_and_normal()
