@@ -18,29 +18,47 @@ from mobitasc.spatial import GIMBAL_MARGIN
 
 
 @njit(cache=True)
-def feature_kernel(J, sign, rot1, p1, rot2, p2, outputs, controlled, uncertain, chi_f, features, y, A, B):
+def feature_kernel(J, sign, pose1, pose2, indices, m, n_controlled, out):
     """chi_f, the feature Jacobian (chi_f_dot per joint velocity), y, A and B of a chain.
 
     J is Pinocchio's joint Jacobian (world frame, at the world origin); sign is +1/-1/0 per joint
-    for joints moving f2 only / f1 only / both or neither. Returns False at gimbal lock.
+    for joints moving f2 only / f1 only / both or neither; pose1, pose2 the frames' 4x4 world
+    placements. ``indices`` holds the m output feature indices, then the n_controlled controlled
+    and then the uncertain joints' velocity indices; ``out`` receives chi_f (6), the feature
+    Jacobian (6 x nv), y (m), A (m x n_controlled) and B (m x n_uncertain), row-major, in that
+    order (task.chain keeps views). Returns False at gimbal lock.
     """
-    d0, d1, d2 = p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]
+    nv = J.shape[1]
+    n_uncertain = indices.size - m - n_controlled
+    chi_f = out[:6]
+    features = out[6 : 6 + 6 * nv].reshape((6, nv))
+    y = out[6 + 6 * nv : 6 + 6 * nv + m]
+    a_start = 6 + 6 * nv + m
+    A = out[a_start : a_start + m * n_controlled].reshape((m, n_controlled))
+    b_start = a_start + m * n_controlled
+    B = out[b_start : b_start + m * n_uncertain].reshape((m, n_uncertain))
+    rot1, rot2 = pose1[:3, :3], pose2[:3, :3]
+    d0, d1, d2 = pose2[0, 3] - pose1[0, 3], pose2[1, 3] - pose1[1, 3], pose2[2, 3] - pose1[2, 3]
     for i in range(3):
         chi_f[i] = rot1[0, i] * d0 + rot1[1, i] * d1 + rot1[2, i] * d2
-    rel = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            rel[i, j] = rot1[0, i] * rot2[0, j] + rot1[1, i] * rot2[1, j] + rot1[2, i] * rot2[2, j]
-    phi = math.atan2(rel[1, 0], rel[0, 0])
-    theta = math.asin(min(1.0, max(-1.0, -rel[2, 0])))
-    chi_f[3], chi_f[4], chi_f[5] = phi, theta, math.atan2(rel[2, 1], rel[2, 2])
+    # The entries of R1' R2 that the ZYX angles need.
+    rel00 = rot1[0, 0] * rot2[0, 0] + rot1[1, 0] * rot2[1, 0] + rot1[2, 0] * rot2[2, 0]
+    rel10 = rot1[0, 1] * rot2[0, 0] + rot1[1, 1] * rot2[1, 0] + rot1[2, 1] * rot2[2, 0]
+    rel20 = rot1[0, 2] * rot2[0, 0] + rot1[1, 2] * rot2[1, 0] + rot1[2, 2] * rot2[2, 0]
+    rel21 = rot1[0, 2] * rot2[0, 1] + rot1[1, 2] * rot2[1, 1] + rot1[2, 2] * rot2[2, 1]
+    rel22 = rot1[0, 2] * rot2[0, 2] + rot1[1, 2] * rot2[1, 2] + rot1[2, 2] * rot2[2, 2]
+    phi = math.atan2(rel10, rel00)
+    theta = math.asin(min(1.0, max(-1.0, -rel20)))
+    chi_f[3], chi_f[4], chi_f[5] = phi, theta, math.atan2(rel21, rel22)
     cth = math.cos(theta)
     if abs(cth) < GIMBAL_MARGIN:
         return False
     cphi, sphi, tth = math.cos(phi), math.sin(phi), math.sin(theta) / cth
-    e_inv = np.array([[cphi * tth, sphi * tth, 1.0], [-sphi, cphi, 0.0], [cphi / cth, sphi / cth, 0.0]])
+    e00, e01, e02 = cphi * tth, sphi * tth, 1.0  # E^-1, the inverse ZYX rate map
+    e10, e11, e12 = -sphi, cphi, 0.0
+    e20, e21, e22 = cphi / cth, sphi / cth, 0.0
+    px, py, pz = pose2[0, 3], pose2[1, 3], pose2[2, 3]
     # The relative twist moved to reference point p2 and axes of f1: linear R1'(v + w x p2), angular R1' w.
-    nv = J.shape[1]
     for col in range(nv):
         s = sign[col]
         if s == 0.0:
@@ -49,22 +67,24 @@ def feature_kernel(J, sign, rot1, p1, rot2, p2, outputs, controlled, uncertain, 
             continue
         v0, v1, v2 = s * J[0, col], s * J[1, col], s * J[2, col]
         w0, w1, w2 = s * J[3, col], s * J[4, col], s * J[5, col]
-        l0 = v0 + w1 * p2[2] - w2 * p2[1]
-        l1 = v1 + w2 * p2[0] - w0 * p2[2]
-        l2 = v2 + w0 * p2[1] - w1 * p2[0]
-        a = np.empty(3)
+        l0 = v0 + w1 * pz - w2 * py
+        l1 = v1 + w2 * px - w0 * pz
+        l2 = v2 + w0 * py - w1 * px
         for i in range(3):
             features[i, col] = rot1[0, i] * l0 + rot1[1, i] * l1 + rot1[2, i] * l2
-            a[i] = rot1[0, i] * w0 + rot1[1, i] * w1 + rot1[2, i] * w2
-        for i in range(3):
-            features[3 + i, col] = e_inv[i, 0] * a[0] + e_inv[i, 1] * a[1] + e_inv[i, 2] * a[2]
-    for r in range(outputs.size):
-        row = outputs[r]
+        a0 = rot1[0, 0] * w0 + rot1[1, 0] * w1 + rot1[2, 0] * w2
+        a1 = rot1[0, 1] * w0 + rot1[1, 1] * w1 + rot1[2, 1] * w2
+        a2 = rot1[0, 2] * w0 + rot1[1, 2] * w1 + rot1[2, 2] * w2
+        features[3, col] = e00 * a0 + e01 * a1 + e02 * a2
+        features[4, col] = e10 * a0 + e11 * a1 + e12 * a2
+        features[5, col] = e20 * a0 + e21 * a1 + e22 * a2
+    for r in range(m):
+        row = indices[r]
         y[r] = chi_f[row]
-        for c in range(controlled.size):
-            A[r, c] = features[row, controlled[c]]
-        for c in range(uncertain.size):
-            B[r, c] = -features[row, uncertain[c]]
+        for c in range(n_controlled):
+            A[r, c] = features[row, indices[m + c]]
+        for c in range(n_uncertain):
+            B[r, c] = -features[row, indices[m + n_controlled + c]]
     return True
 
 

@@ -50,14 +50,21 @@ class FeatureChain:
         self.uncertain = robot.joint_indices(spec.uncertain_joints)
         self.outputs = spec.output_feature_indices
         nv, m = self.model.nv, len(self.outputs)
+        nc, nu = len(self.controlled), len(self.uncertain)
         self.q_full = np.zeros(self.model.nq)
-        self.chi_f = np.zeros(6)
-        self.feature_jacobian = np.zeros((6, nv))  # Jf^-1 T: chi_f_dot per joint velocity
         self._support_sign = self._support_signs()
-        self.y = np.zeros(m)
-        self.A = np.zeros((m, len(self.controlled)))
-        self.B = np.zeros((m, len(self.uncertain)))
+        # The kernel's inputs and outputs packed (few arguments per call), in its order.
+        self._indices = np.concatenate([self.outputs, self.controlled, self.uncertain]).astype(np.int64)
+        self._out = np.zeros(6 + 6 * nv + m * (1 + nc + nu))
+        sizes = np.cumsum([6, 6 * nv, m, m * nc])
+        chi_f, features, y, A, B = np.split(self._out, sizes)
+        self.chi_f = chi_f
+        self.feature_jacobian = features.reshape(6, nv)  # Jf^-1 T: chi_f_dot per joint velocity
+        self.y = y
+        self.A = A.reshape(m, nc)
+        self.B = B.reshape(m, nu)
         self._state = ChainState(self.chi_f, self.y, self.A, self.B)  # the same buffers every update
+        self._jacobian = self.data.J  # a view of Pinocchio's joint Jacobian, which updates in place
 
     def _support_signs(self) -> np.ndarray:
         """+1 for joints moving f2 only, -1 for joints moving f1 only, 0 otherwise."""
@@ -84,8 +91,7 @@ class FeatureChain:
         # supporting both frames cancel, so it is data.J with a +1/-1/0 sign per joint. The kernel
         # moves its reference point to f2, its axes to f1, and maps the angular part through E^-1.
         if not feature_kernel(
-            data.J, self._support_sign, pose1.rotation, pose1.translation, pose2.rotation, pose2.translation,
-            self.outputs, self.controlled, self.uncertain, self.chi_f, self.feature_jacobian, self.y, self.A, self.B,
+            self._jacobian, self._support_sign, pose1.homogeneous, pose2.homogeneous, self._indices, self.y.size, self.A.shape[1], self._out,
         ):
             raise ValueError(f"chi_f: ZYX Euler angles at gimbal lock (theta = {self.chi_f[4]:.6f} rad, allowed |theta| < pi/2)")
         return self._state
