@@ -159,10 +159,11 @@ def test_qp_slows_a_joint_before_its_position_limit(arm_fixed):
 
 
 def test_qp_kernels_equal_numpy_references():
-    from mobitasc._kernels import active_bounds_kernel, joint_limit_qp_kernel
+    from mobitasc._kernels import active_bounds_kernel, joint_limit_qp_kernel, joint_limit_qp_work_size
 
     rng = np.random.default_rng(3)
     n, m, k = 7, 6, 10.0
+    damped = 0
     for _ in range(200):
         position_lower = rng.uniform(-3.0, -0.5, n)
         position_upper = rng.uniform(0.5, 3.0, n)
@@ -173,10 +174,21 @@ def test_qp_kernels_equal_numpy_references():
         lower = np.maximum(-velocity_limit, k * (position_lower - q))
         lower, upper = np.minimum(lower, upper), np.maximum(upper, lower)
         qp_lower, qp_upper, f = np.empty(n + m), np.empty(n + m), np.empty(n)
-        joint_limit_qp_kernel(q, position_lower, position_upper, velocity_limit, k, b, weights, qdot_0, True, qp_lower, qp_upper, f)
+        limits = np.array([position_lower, position_upper, velocity_limit, weights, 1.0 / weights])
+        A, work = rng.normal(size=(m, n)), np.empty(joint_limit_qp_work_size(m, n))
+        A[-1] = A[0] + rng.choice([1.0, 1e-2]) * A[-1]  # near-singular at times: damped
+        threshold, max_damping, damping_diag = 0.05, 0.05, rng.uniform(0.5, 2.0, m)
+        sigma, damping_squared = joint_limit_qp_kernel(
+            q, limits, k, A, b, qdot_0, True, threshold, max_damping, damping_diag, work, qp_lower, qp_upper, f
+        )
         assert np.array_equal(qp_lower, np.r_[lower, b]) and np.array_equal(qp_upper, np.r_[upper, b])
         assert np.array_equal(f, -weights * qdot_0)
-        joint_limit_qp_kernel(q, position_lower, position_upper, velocity_limit, k, b, weights, qdot_0, False, qp_lower, qp_upper, f)
+        expected_sigma = 1.0 / np.sqrt(np.trace(np.linalg.inv(A @ np.diag(1.0 / weights) @ A.T)))
+        assert sigma == pytest.approx(expected_sigma, rel=1e-6)
+        expected_damping = max_damping**2 * (1.0 - (expected_sigma / threshold) ** 2) if expected_sigma < threshold else 0.0
+        assert damping_squared == pytest.approx(expected_damping, rel=1e-6, abs=1e-15)
+        damped += damping_squared > 0.0
+        joint_limit_qp_kernel(q, limits, k, A, b, qdot_0, False, threshold, max_damping, damping_diag, work, qp_lower, qp_upper, f)
         assert not f.any()
         x = np.where(rng.random(n) < 0.3, upper, rng.uniform(lower, upper))
         x[0] = lower[0] + 1e-12
@@ -184,6 +196,7 @@ def test_qp_kernels_equal_numpy_references():
         active = np.zeros(n, dtype=bool)
         active_bounds_kernel(x, lower, upper, active)
         assert np.array_equal(active, (x >= upper - tolerance) | (x <= lower + tolerance))
+    assert 20 < damped < 180  # both the plain and the damped solve were checked
 
 
 def test_plane_distance_kernel_equals_numpy():

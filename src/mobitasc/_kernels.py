@@ -227,16 +227,36 @@ def joint_limit_bounds_kernel(q, position_lower, position_upper, velocity_limit,
         upper[i] = max(high, low)
 
 
+def joint_limit_qp_work_size(m: int, n: int) -> int:
+    """Length of joint_limit_qp_kernel's scratch for m outputs and n joints."""
+    return m * n + 2 * m * m + m + n
+
+
 @njit(cache=True)
-def joint_limit_qp_kernel(q, position_lower, position_upper, velocity_limit, gain, b, joint_weights, qdot_0, use_qdot_0, lower, upper, f):
-    """The QP's data in place: bounds then b in lower and upper (n + m), the linear term f = -W qdot_0."""
-    n = q.size
-    joint_limit_bounds_kernel(q, position_lower, position_upper, velocity_limit, gain, lower, upper)
-    for i in range(b.size):
+def joint_limit_qp_kernel(q, limits, gain, A, b, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, work, lower, upper, f):
+    """The QP's data in place and the damping it needs, in one call (see solver.qp).
+
+    ``limits`` holds one row each of the position lower and upper limits, the velocity limits, the
+    joint weights W and their inverses. Writes the bounds then b into lower and upper (n + m) and
+    the linear term f = -W qdot_0; returns pseudoinverse_kernel's (sigma, lambda^2) for A, b,
+    using ``work`` (joint_limit_qp_work_size) as its scratch.
+    """
+    m, n = A.shape
+    joint_limit_bounds_kernel(q, limits[0], limits[1], limits[2], gain, lower, upper)
+    for i in range(m):
         lower[n + i] = b[i]
         upper[n + i] = b[i]
+    joint_weights = limits[3]
     for i in range(n):
         f[i] = -joint_weights[i] * qdot_0[i] if use_qdot_0 else 0.0
+    gram_start = m * n
+    cholesky_start = gram_start + m * m
+    rhs_start = cholesky_start + m * m
+    return pseudoinverse_kernel(
+        A, b, limits[4], qdot_0, use_qdot_0, threshold, max_damping, damping_diag,
+        work[:gram_start].reshape((m, n)), work[gram_start:cholesky_start].reshape((m, m)),
+        work[cholesky_start:rhs_start].reshape((m, m)), work[rhs_start : rhs_start + m], work[rhs_start + m : rhs_start + m + n],
+    )
 
 
 @njit(cache=True)

@@ -20,7 +20,7 @@ import math
 import daqp
 import numpy as np
 
-from mobitasc._kernels import active_bounds_kernel, joint_limit_bounds_kernel, joint_limit_qp_kernel
+from mobitasc._kernels import active_bounds_kernel, joint_limit_bounds_kernel, joint_limit_qp_kernel, joint_limit_qp_work_size
 from mobitasc.solver.wpinv import Damping, WeightedPseudoInverse
 from mobitasc.task.spec import TaskSpecError
 
@@ -42,9 +42,11 @@ class JointLimitQP:
         slack_weight: float = 1e4,
         damping: Damping = Damping(),
     ):
-        # Also the damped solve near singularities; it checks the joint and output weights.
-        self._singularity = WeightedPseudoInverse(joint_weights, output_weights, damping)
-        self.joint_weights = self._singularity.joint_weights
+        # The damping near singularities is the pseudoinverse's (computed by this solver's kernel);
+        # it also checks the joint and output weights.
+        weights = WeightedPseudoInverse(joint_weights, output_weights, damping)
+        self.joint_weights = weights.joint_weights
+        self.damping = damping
         n = self.joint_weights.size
         self.position_lower = np.asarray(position_lower, dtype=float)
         self.position_upper = np.asarray(position_upper, dtype=float)
@@ -64,6 +66,9 @@ class JointLimitQP:
         self.position_gain = position_gain
         self.slack_weight = slack_weight
         self.hessian = np.diag(self.joint_weights)
+        self._limits = np.array([self.position_lower, self.position_upper, self.velocity_limit, self.joint_weights, weights.inverse_weights])
+        self.sigma = math.inf  # the pseudoinverse's estimated smallest singular value at the last solve
+        self.damping_squared = 0.0  # and its lambda^2: > 0 makes the outputs soft
         self.softened = False  # the last solve had to relax the outputs
         self.active = np.zeros(n, dtype=bool)  # joints at a bound in the last solution (overwritten by each solve)
         self._f = np.zeros(n)
@@ -83,6 +88,8 @@ class JointLimitQP:
         if output_weights.size != m:
             raise TaskSpecError(f"A: has {m} rows, the solver has {output_weights.size} output weights")
         self._output_weights = output_weights
+        self._damping_diag = 1.0 / output_weights
+        self._work = np.zeros(joint_limit_qp_work_size(m, n))
         self._soft_hessian = np.diag(np.r_[self.joint_weights, self.slack_weight * output_weights])
         self._soft_upper = np.zeros(2 * (n + m) - n)
         self._soft_lower = np.zeros(2 * (n + m) - n)
@@ -114,12 +121,14 @@ class JointLimitQP:
             raise TaskSpecError(f"q, b: expected {n} joint positions and {m} right-hand sides, got shapes {q.shape}, {b.shape}")
         self._buffers(m)
         f, lower, upper = self._f, self._joint_lower, self._joint_upper
-        joint_limit_qp_kernel(
-            q, self.position_lower, self.position_upper, self.velocity_limit, self.position_gain, b,
-            self.joint_weights, f if qdot_0 is None else qdot_0, qdot_0 is not None, self._lower, self._upper, f,
+        damping = self.damping
+        sigma, damping_squared = joint_limit_qp_kernel(
+            q, self._limits, self.position_gain, A, b, f if qdot_0 is None else qdot_0, qdot_0 is not None,
+            damping.threshold, damping.max_damping, self._damping_diag, self._work, self._lower, self._upper, f,
         )
-        self._singularity.solve(A, b, qdot_0)
-        damping_squared = self._singularity.damping_squared
+        if sigma < 0.0:
+            raise np.linalg.LinAlgError("A W^-1 A' is singular and damping is off (threshold 0)")
+        self.sigma, self.damping_squared = sigma, damping_squared
         exitflag = -1
         if damping_squared == 0.0:
             x, _, exitflag, _ = daqp.solve(self.hessian, f, A, self._upper, self._lower, self._sense)
