@@ -213,3 +213,13 @@ def test_plane_distance_kernel_equals_numpy():
         expected_normal = plane.rotation @ local_normal
         np.testing.assert_allclose(normal, expected_normal, rtol=1e-12, atol=1e-15)
         assert distance == pytest.approx(expected_normal @ (point - plane_point), rel=1e-12, abs=1e-15)
+
+
+def test_posture_kernel_equals_numpy():
+    from mobitasc._kernels import posture_kernel
+
+    rng = np.random.default_rng(9)
+    q_full, posture, controlled = rng.normal(size=10), rng.normal(size=7), np.array([3, 4, 5, 6, 7, 8, 9])
+    qdot_0 = np.empty(7)
+    posture_kernel(posture, q_full, controlled, 0.5, qdot_0)
+    np.testing.assert_allclose(qdot_0, 0.5 * (posture - q_full[controlled]), rtol=1e-15, atol=0)

@@ -131,6 +131,13 @@ def plane_distance_kernel(plane_rotation, local_normal, point, plane_point, norm
 
 
 @njit(cache=True)
+def posture_kernel(posture, q_full, controlled, gain, qdot_0):
+    """qdot_0 = gain (posture - q_full[controlled]); see solver.nullspace.PreferredPosture."""
+    for i in range(qdot_0.size):
+        qdot_0[i] = (posture[i] - q_full[controlled[i]]) * gain
+
+
+@njit(cache=True)
 def _cholesky(gram, lower):
     """Lower Cholesky factor of a symmetric matrix into ``lower``; False if not positive definite."""
     m = gram.shape[0]

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from mobitasc._kernels import plane_distance_kernel
+from mobitasc._kernels import plane_distance_kernel, posture_kernel
 from mobitasc.task.chain import FeatureChain
 from mobitasc.task.spec import TaskSpecError
 
@@ -104,6 +104,5 @@ class PreferredPosture:
         self.qdot_0 = np.zeros(len(chain.controlled))
 
     def velocity(self) -> np.ndarray:
-        np.subtract(self.posture, self.chain.q_full[self.chain.controlled], out=self.qdot_0)
-        self.qdot_0 *= self.gain
+        posture_kernel(self.posture, self.chain.q_full, self.chain.controlled, self.gain, self.qdot_0)
         return self.qdot_0
