@@ -176,7 +176,8 @@ class PlanarBaseModel:
     @staticmethod
     def _body_frame(x: np.ndarray, first: int, z, jacobian_t: np.ndarray) -> tuple[float, float]:
         """z[:2] - R(psi)' u for u = x[first:first+2]; writes d/du and d/dpsi into H'."""
-        psi, ux, uy = x[PSI], x[first], x[first + 1]
+        # item(): Python floats, whose arithmetic is the same as numpy scalars' but faster.
+        psi, ux, uy = x.item(PSI), x.item(first), x.item(first + 1)
         c, s = math.cos(psi), math.sin(psi)
         jacobian_t[first, 0] = c
         jacobian_t[first + 1, 0] = s
@@ -188,13 +189,13 @@ class PlanarBaseModel:
 
     def imu(self, x: np.ndarray, z, jacobian_t: np.ndarray) -> list:
         r0, r1 = self._body_frame(x, 4, z, jacobian_t)
-        return [r0 - x[6], r1 - x[7], z[2] - x[OMEGA] - x[BOMEGA]]
+        return [r0 - x.item(6), r1 - x.item(7), z[2] - x.item(OMEGA) - x.item(BOMEGA)]
 
     def wheel(self, x: np.ndarray, z, jacobian_t: np.ndarray) -> list:
         r0, r1 = self._body_frame(x, 2, z, jacobian_t)
-        return [r0, r1, z[2] - x[OMEGA]]
+        return [r0, r1, z[2] - x.item(OMEGA)]
 
     def camera(self, x: np.ndarray, z, jacobian_t: np.ndarray) -> list:
         # Wrap the yaw residual: the state's yaw is continuous, the camera's lies in (-pi, pi].
-        dpsi = (z[2] - x[PSI] + math.pi) % TWO_PI - math.pi
-        return [z[0] - x[0], z[1] - x[1], dpsi]
+        dpsi = (z[2] - x.item(PSI) + math.pi) % TWO_PI - math.pi
+        return [z[0] - x.item(0), z[1] - x.item(1), dpsi]
