@@ -313,10 +313,9 @@ class BaseEstimator:
             s = history.index_at_or_before(t)
             if s < 0:
                 raise ValueError(f"estimate time t={t} s is before the history, which starts at {history.times[0]} s")
-        x, cov = self._x, self._p
+        x, cov = np.empty(N_STATES), np.empty((N_STATES, N_STATES))  # the caller's to keep
         self._core.predict(history.X[s], history.P[s], t - history.times[s], x, cov)
-        x, cov = x.copy(), cov.copy()
-        return BaseState(t, x[0:2], wrap_angle(x[PSI]), x[2:4], float(x[OMEGA]), x[4:6], cov, x)
+        return BaseState(t, x[0:2], wrap_angle(x.item(PSI)), x[2:4], x.item(OMEGA), x[4:6], cov, x)
 
 
 def estimate_row(state: BaseState) -> tuple[float, ...]:
