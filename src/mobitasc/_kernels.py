@@ -2,9 +2,10 @@
 
 A control cycle is a few hundred flops on 6x10 matrices; done as numpy calls it costs ~1 us of
 interpreter overhead per call, which dominated the cycle (about 30 us). Each kernel here is one
-call instead of 10-20. They are private: the modules that own the mathematics (task.chain,
-task.constraints, solver.wpinv) document it and call them. ``cache=True`` keeps the compiled
-code between processes.
+call instead of 10-20, with as few arguments as it can (each array argument costs ~0.1 us to
+unbox: buffers are packed and their users keep views). They are private: the modules that own the
+mathematics (task.chain, task.constraints, solver.*, estimation.ekf, scenarios.pick_place) document
+it and call them. ``cache=True`` keeps the compiled code between processes.
 """
 
 from __future__ import annotations

@@ -220,14 +220,13 @@ class PickAndPlace:
                     self.estimate[:] = measurement.values
                 continue
             self.estimator.push(measurement)
-        if self.estimator is not None:
-            if feedback.time >= self.next_estimate - 1e-9:
-                state = self.estimator.estimate(feedback.time)
-                self.estimate[:2], self.estimate[2] = state.position, state.yaw
-                self.chi_u_dot[:2], self.chi_u_dot[2] = state.velocity, state.yaw_rate
-                self.base_acceleration[:] = state.acceleration
-                self.pose_sigma = math.sqrt(max(state.covariance[0, 0], state.covariance[1, 1]))
-                self.next_estimate = feedback.time + ESTIMATOR_PERIOD
+        if self.estimator is not None and feedback.time >= self.next_estimate - 1e-9:
+            state = self.estimator.estimate(feedback.time)
+            self.estimate[:2], self.estimate[2] = state.position, state.yaw
+            self.chi_u_dot[:2], self.chi_u_dot[2] = state.velocity, state.yaw_rate
+            self.base_acceleration[:] = state.acceleration
+            self.pose_sigma = math.sqrt(max(state.covariance[0, 0], state.covariance[1, 1]))
+            self.next_estimate = feedback.time + ESTIMATOR_PERIOD
         # The rest is one compiled call. Each camera frame corrects the estimate by a step; the
         # controller follows the estimate's rate at once and its corrections over pose_smoothing
         # seconds, so that a step does not jerk a can that is in contact. The F/T reading: the
