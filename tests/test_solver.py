@@ -145,6 +145,32 @@ def test_qp_respects_limits_and_keeps_outputs_hard_when_feasible(arm_fixed):
     assert saw_active and saw_soft
 
 
+def test_qp_equals_daqp_on_the_same_problem_inside_and_at_the_bounds(arm_fixed):
+    # Where the pseudoinverse's solution meets the bounds the solver returns it without daqp:
+    # the same optimum as daqp's own on the QP written out here, active bounds or not.
+    import daqp
+
+    chain = FeatureChain(shelf_corner_task(arm_fixed))
+    A = chain.update(np.r_[BASE_NOMINAL, ARM_HOME]).A.copy()
+    rng = np.random.default_rng(6)
+    weights = rng.uniform(0.5, 2.0, 7)
+    qp = qp_for(arm_fixed, weights=weights)
+    solved = {True: 0, False: 0}
+    for scale in (0.05, 0.3, 1.0, 2.0):
+        for _ in range(10):
+            b, qdot_0 = scale * rng.normal(size=6), 0.1 * rng.normal(size=7)
+            qdot = qp.solve(A, b, ARM_HOME, qdot_0)
+            if qp.softened:
+                continue
+            lower, upper = qp.bounds(ARM_HOME)
+            sense = np.r_[np.zeros(7, dtype=np.int32), np.full(6, 5, dtype=np.int32)]
+            reference, _, exitflag, _ = daqp.solve(np.diag(weights), -weights * qdot_0, A, np.r_[upper, b], np.r_[lower, b], sense)
+            assert exitflag >= 0
+            np.testing.assert_allclose(qdot, reference, atol=1e-9)
+            solved[bool(qp.active.any())] += 1
+    assert solved[True] > 0 and solved[False] > 0
+
+
 def test_qp_slows_a_joint_before_its_position_limit(arm_fixed):
     qp = qp_for(arm_fixed)
     j = ARM_JOINTS.index("joint_5_l")
@@ -178,9 +204,12 @@ def test_qp_kernels_equal_numpy_references():
         A, work = rng.normal(size=(m, n)), np.empty(joint_limit_qp_work_size(m, n))
         A[-1] = A[0] + rng.choice([1.0, 1e-2]) * A[-1]  # near-singular at times: damped
         threshold, max_damping, damping_diag = 0.05, 0.05, rng.uniform(0.5, 2.0, m)
-        sigma, damping_squared = joint_limit_qp_kernel(
+        sigma, damping_squared, inside = joint_limit_qp_kernel(
             q, limits, k, A, b, qdot_0, True, threshold, max_damping, damping_diag, work, qp_lower, qp_upper, f
         )
+        tolerance = 1e-9 * (1.0 + np.abs(upper))
+        pinv = work[-n:]
+        assert inside == bool(np.all((pinv > lower + tolerance) & (pinv < upper - tolerance)))
         assert np.array_equal(qp_lower, np.r_[lower, b]) and np.array_equal(qp_upper, np.r_[upper, b])
         assert np.array_equal(f, -weights * qdot_0)
         expected_sigma = 1.0 / np.sqrt(np.trace(np.linalg.inv(A @ np.diag(1.0 / weights) @ A.T)))

@@ -246,8 +246,9 @@ def joint_limit_qp_kernel(q, limits, gain, A, b, qdot_0, use_qdot_0, threshold, 
 
     ``limits`` holds one row each of the position lower and upper limits, the velocity limits, the
     joint weights W and their inverses. Writes the bounds then b into lower and upper (n + m) and
-    the linear term f = -W qdot_0; returns pseudoinverse_kernel's (sigma, lambda^2) for A, b,
-    using ``work`` (joint_limit_qp_work_size) as its scratch.
+    the linear term f = -W qdot_0; returns pseudoinverse_kernel's (sigma, lambda^2) for A, b, and
+    whether its solution (the last n entries of ``work``, joint_limit_qp_work_size long, its
+    scratch) lies inside every joint bound by more than active_bounds_kernel's tolerance.
     """
     m, n = A.shape
     joint_limit_bounds_kernel(q, limits[0], limits[1], limits[2], gain, lower, upper)
@@ -260,11 +261,18 @@ def joint_limit_qp_kernel(q, limits, gain, A, b, qdot_0, use_qdot_0, threshold, 
     gram_start = m * n
     cholesky_start = gram_start + m * m
     rhs_start = cholesky_start + m * m
-    return pseudoinverse_kernel(
+    qdot = work[rhs_start + m : rhs_start + m + n]
+    sigma, damping_squared = pseudoinverse_kernel(
         A, b, limits[4], qdot_0, use_qdot_0, threshold, max_damping, damping_diag,
         work[:gram_start].reshape((m, n)), work[gram_start:cholesky_start].reshape((m, m)),
-        work[cholesky_start:rhs_start].reshape((m, m)), work[rhs_start : rhs_start + m], work[rhs_start + m : rhs_start + m + n],
+        work[cholesky_start:rhs_start].reshape((m, m)), work[rhs_start : rhs_start + m], qdot,
     )
+    inside = sigma > 0.0
+    for i in range(n):
+        tolerance = 1e-9 * (1.0 + abs(upper[i]))
+        if not (lower[i] + tolerance < qdot[i] < upper[i] - tolerance):
+            inside = False
+    return sigma, damping_squared, inside
 
 
 @njit(cache=True)

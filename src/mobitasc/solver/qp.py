@@ -122,13 +122,19 @@ class JointLimitQP:
         self._buffers(m)
         f, lower, upper = self._f, self._joint_lower, self._joint_upper
         damping = self.damping
-        sigma, damping_squared = joint_limit_qp_kernel(
+        sigma, damping_squared, inside = joint_limit_qp_kernel(
             q, self._limits, self.position_gain, A, b, f if qdot_0 is None else qdot_0, qdot_0 is not None,
             damping.threshold, damping.max_damping, self._damping_diag, self._work, self._lower, self._upper, f,
         )
         if sigma < 0.0:
             raise np.linalg.LinAlgError("A W^-1 A' is singular and damping is off (threshold 0)")
         self.sigma, self.damping_squared = sigma, damping_squared
+        if damping_squared == 0.0 and inside:
+            # The equality-constrained optimum meets every bound, so it is the QP's optimum (the
+            # problem is strictly convex): no active set to search, daqp is not needed.
+            self.softened = False
+            self.active[:] = False
+            return self._work[-n:].copy()
         exitflag = -1
         if damping_squared == 0.0:
             x, _, exitflag, _ = daqp.solve(self.hessian, f, A, self._upper, self._lower, self._sense)
