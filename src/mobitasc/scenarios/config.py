@@ -71,7 +71,9 @@ class StrategyConfig:
     pick_speed: float = 0.03  # m/s of the guarded descent onto the can at the stand, [0.002, 0.1]
     posture: tuple[float, ...] = tuple(math.radians(a) for a in (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1))  # rad, the arm's preferred posture (null space), 7 joints
     posture_gain: float = 0.5  # 1/s, [0, 10]
-    lift_height: float = 0.03  # m the lifted can's bottom clears the tallest can on the stand, [0.01, 0.3]
+    # m the lifted can's bottom clears the tallest can on the stand, [0.01, 0.3]: the joint-space
+    # transport that follows can dip on its way (at 3 cm, 1 in 100 episodes hit the next can).
+    lift_height: float = 0.06
     retract_height: float = 0.05  # m the TCP rises at least after the release (and in a safe hold), [0.01, 0.3]
     state_timeout: float = 15.0  # s, the longest any one state may last, [1, 300]
     safety_force: float = 25.0  # N, any F/T force above it stops the can: retract and hold, [1, 200]
