@@ -164,6 +164,28 @@ def test_the_approach_moves_at_its_speed_and_ends_with_the_can_just_above_the_pl
     assert centre[2] - truth.can_heights[k] / 2 == pytest.approx(s.search_clearance, abs=0.002)
 
 
+def test_the_transport_keeps_the_held_can_clear_of_the_stand_and_the_plate():
+    import mujoco
+
+    scenario = load_scenario(overrides=["cans.count=2", "time_limit=40"])
+    robot, machine, feedback = _started(scenario)
+    model, data = robot.world.model, robot.world.data
+    cans = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"can_{i}") for i in range(2)]
+    plate = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "plate")
+    plate_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == plate]
+    clearance = {}
+    while feedback.time < 40.0 and not machine.finished:
+        feedback = robot.exchange(machine.step(feedback))
+        if machine.phase == Phase.TRANSPORT:
+            k = machine.current.index
+            others = [cans[1 - k], *plate_geoms]
+            # Exact distances between the geoms (truth), searched up to 0.2 m.
+            nearest = min(mujoco.mj_geomDistance(model, data, cans[k], g, 0.2, None) for g in others)
+            clearance[k] = min(clearance.get(k, np.inf), nearest)
+    assert machine.outcome == "ok" and sorted(clearance) == [0, 1]
+    assert min(clearance.values()) > 0.02
+
+
 def test_the_return_goes_straight_to_above_the_next_can():
     metrics = run_episode(load_scenario(overrides=["cans.count=2", "time_limit=60"]))
     assert metrics["success"]
