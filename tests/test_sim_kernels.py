@@ -9,6 +9,7 @@ import pytest
 from mobitasc.sim import _kernels as K
 from mobitasc.sim._kernels import warp_kernel
 from mobitasc.sim.paths import RandomPathConfig, RandomSmoothPath
+from mobitasc.sim.sensors import _DrawBlock
 from mobitasc.sim.servo import JointServo, ServoConfig
 
 
@@ -62,9 +63,29 @@ def test_ft_kernel_matches_numpy_rounding():
     for _ in range(2000):
         wrench, offset, noise, draws = (rng.standard_normal(6) * 3 for _ in range(4))
         expected = np.round((wrench + offset + noise * draws) / step) * step
-        assert np.array_equal(K.ft_kernel(wrench, offset, noise, draws, step), expected)
+        block = np.stack([rng.standard_normal(6), draws])
+        assert np.array_equal(K.ft_kernel(wrench, np.stack([offset, noise, step]), block, 1), expected)
     raw = wrench + offset + noise * draws
-    assert np.array_equal(K.ft_kernel(wrench, offset, noise, draws, np.zeros(6)), raw)
+    assert np.array_equal(K.ft_kernel(wrench, np.stack([offset, noise, np.zeros(6)]), block, 1), raw)
+
+
+def test_draw_block_rows_are_the_generators_calls():
+    block, calls = _DrawBlock(np.random.default_rng(4), 6, rows=7), np.random.default_rng(4)
+    for _ in range(30):  # several blocks
+        row = block.next_row()
+        assert np.array_equal(block.draws[row], calls.standard_normal(6))
+
+
+def test_imu_kernel_matches_numpy():
+    rng = np.random.default_rng(8)
+    mount, bias = np.array([0.1, -0.05]), rng.standard_normal(3)
+    params = np.abs(rng.standard_normal((2, 3)))
+    for _ in range(500):
+        state, draws = rng.standard_normal((3, 3)), rng.standard_normal((3, 6))
+        expected = K.imu_true_kernel(state, mount, np.empty(3)) + bias + params[0] * draws[2, :3]
+        expected_bias = bias + params[1] * draws[2, 3:]
+        assert np.array_equal(K.imu_kernel(state, mount, bias, params, draws, 2), expected)
+        assert np.array_equal(bias, expected_bias)
 
 
 @pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])

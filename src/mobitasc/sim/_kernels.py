@@ -103,13 +103,17 @@ def plate_kernel(torque_c, force, com, origin, out):
 
 
 @njit(cache=True)
-def ft_kernel(wrench, offset, noise, draws, step):
-    """An F/T reading: wrench + offset + noise * draws, rounded to ``step`` per axis (0: not rounded)."""
+def ft_kernel(wrench, params, draws, row):
+    """An F/T reading: wrench + offset + noise * draws[row], rounded to ``step`` per axis (0: not rounded).
+
+    params rows: offset, noise, step.
+    """
     values = np.empty(6)
     for i in range(6):
-        raw = wrench[i] + offset[i] + noise[i] * draws[i]
+        raw = wrench[i] + params[0, i] + params[1, i] * draws[row, i]
+        step = params[2, i]
         # np.round rounds half to even, as rint does.
-        values[i] = np.rint(raw / step[i]) * step[i] if step[i] > 0.0 else raw
+        values[i] = np.rint(raw / step) * step if step > 0.0 else raw
     return values
 
 
@@ -219,12 +223,15 @@ def imu_true_kernel(state, mount, out):
 
 
 @njit(cache=True)
-def imu_kernel(state, mount, bias, noise, draws, walk, walk_draws):
-    """An IMU reading: true values + bias + noise * draws; then the bias walks by walk * walk_draws."""
+def imu_kernel(state, mount, bias, params, draws, row):
+    """An IMU reading: true values + bias + noise * draws[row, :3]; then the bias walks by walk * draws[row, 3:].
+
+    params rows: noise, walk.
+    """
     values = imu_true_kernel(state, mount, np.empty(3))
     for i in range(3):
-        values[i] = values[i] + bias[i] + noise[i] * draws[i]
-        bias[i] += walk[i] * walk_draws[i]
+        values[i] = values[i] + bias[i] + params[0, i] * draws[row, i]
+        bias[i] += params[1, i] * draws[row, 3 + i]
     return values
 
 

@@ -4,7 +4,9 @@ Every reading is time-stamped at capture (``t_capture``, the physics step at whi
 and becomes available to the controller at ``t_arrival`` = capture + the sensor's delay. The world
 calls :meth:`sample` only when a sensor is due (``next_time``), so sensors cost nothing between
 their samples. Randomness comes from a generator handed to :meth:`reset`, one per sensor, so the
-same seed gives the same readings bit for bit.
+same seed gives the same readings bit for bit. The IMU and the F/T sensor, read hundreds of times a
+second, take their normal draws from the generator in blocks (:class:`_DrawBlock`): the same numbers
+in the same order, without a generator call per reading.
 """
 
 from __future__ import annotations
@@ -133,6 +135,27 @@ class FtConfig:
         check_range("ft.torque_resolution", self.torque_resolution, 0.0, 0.1)
 
 
+class _DrawBlock:
+    """Rows of ``width`` standard normal draws, taken from the generator ``rows`` at a time.
+
+    The generator fills an array in order, so row k holds the draws that the k-th call of
+    ``rng.standard_normal(width)`` would have given.
+    """
+
+    def __init__(self, rng: np.random.Generator, width: int, rows: int = 1024):
+        self.rng, self.width, self.rows = rng, width, rows
+        self.draws = np.empty((0, width))
+        self.row = 0
+
+    def next_row(self) -> int:
+        """The index in ``draws`` of the next row (a new block drawn when this one is used up)."""
+        if self.row == len(self.draws):
+            self.draws = self.rng.standard_normal((self.rows, self.width))
+            self.row = 0
+        self.row += 1
+        return self.row - 1
+
+
 def _quantize(value: np.ndarray, step: float) -> np.ndarray:
     return np.round(value / step) * step if step > 0.0 else value
 
@@ -157,10 +180,16 @@ class Imu:
             c.accel_bias,
             c.gyro_bias,
         )
-        self._walk = np.array(
-            [c.accel_bias_walk, c.accel_bias_walk, c.gyro_bias_walk]
-        ) * math.sqrt(self.period)
-        self._noise = np.array([c.accel_noise, c.accel_noise, c.gyro_noise])
+        # Rows noise, bias walk per sample (one array for the kernel); a sample's six draws are its
+        # noise, then its bias walk.
+        self._params = np.array(
+            [
+                [c.accel_noise, c.accel_noise, c.gyro_noise],
+                np.array([c.accel_bias_walk, c.accel_bias_walk, c.gyro_bias_walk])
+                * math.sqrt(self.period),
+            ]
+        )
+        self._draws = _DrawBlock(rng, 6)
         self.next_time = 0.0
         self._count = 0
 
@@ -169,17 +198,10 @@ class Imu:
         return imu_true_kernel(state, self.mount, np.empty(3))
 
     def sample(self, t: float, state: np.ndarray) -> Measurement:
-        rng = self.rng
+        draws = self._draws
+        row = draws.next_row()
         # The bias walks between samples: the reading uses the bias at capture (one kernel call).
-        values = imu_kernel(
-            state,
-            self.mount,
-            self.bias,
-            self._noise,
-            rng.standard_normal(3),
-            self._walk,
-            rng.standard_normal(3),
-        )
+        values = imu_kernel(state, self.mount, self.bias, self._params, draws.draws, row)
         self._count += 1
         self.next_time = self._count * self.period
         return Measurement("imu", t, t + self.config.delay, values)
@@ -298,7 +320,9 @@ class ForceTorque:
 
     def __init__(self, config: FtConfig):
         self.config = config
-        self.offset = np.zeros(6)
+        # Rows offset, noise, resolution (one array for the kernel); offset is the first.
+        self._params = np.zeros((3, 6))
+        self.offset = self._params[0]
 
     def reset(self, rng: np.random.Generator) -> None:
         c = self.config
@@ -306,12 +330,13 @@ class ForceTorque:
         self.offset[:] = rng.standard_normal(6) * np.repeat(
             (c.force_offset, c.torque_offset), 3
         )
-        self._noise = np.repeat((c.force_noise, c.torque_noise), 3)
-        self._resolution = np.repeat((c.force_resolution, c.torque_resolution), 3)
+        self._params[1] = np.repeat((c.force_noise, c.torque_noise), 3)
+        self._params[2] = np.repeat((c.force_resolution, c.torque_resolution), 3)
+        self._draws = _DrawBlock(rng, 6)
 
     def sample(self, t: float, wrench: np.ndarray) -> Measurement:
         # Read every control period: the offset, noise and rounding in one kernel call.
-        values = ft_kernel(
-            wrench, self.offset, self._noise, self.rng.standard_normal(6), self._resolution
-        )
+        draws = self._draws
+        row = draws.next_row()
+        values = ft_kernel(wrench, self._params, draws.draws, row)
         return Measurement("ft", t, t + self.config.delay, values)
