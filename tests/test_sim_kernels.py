@@ -88,28 +88,120 @@ def test_imu_kernel_matches_numpy():
         assert np.array_equal(bias, expected_bias)
 
 
-@pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
-def test_robot_contacts_kernel_matches_mj_contact_force(cone):
+def test_plate_wrench_kernel_matches_numpy():
+    rng = np.random.default_rng(9)
+    for _ in range(2000):
+        cfrc, com, origin = rng.standard_normal(6), rng.standard_normal(3), rng.standard_normal(3)
+        rot_t = rng.standard_normal(9).reshape(3, 3).T  # a transposed view, as of site_xmat
+        torque = cfrc[:3] + np.cross(com - origin, cfrc[3:])
+        expected = np.concatenate([rot_t @ -cfrc[3:], rot_t @ -torque])
+        assert np.array_equal(K.plate_wrench_kernel(cfrc, com, origin, rot_t, np.empty(6)), expected)
+
+
+def test_log_kernel_matches_numpy():
+    rng = np.random.default_rng(10)
+    for _ in range(500):
+        wrench, state, tcp, corner = rng.standard_normal(6), rng.standard_normal((3, 3)), rng.standard_normal(3), rng.standard_normal(3)
+        rot_t = rng.standard_normal(9).reshape(3, 3).T
+        expected = np.concatenate([[1.5], wrench[:3], state[0], state[1, :2], rot_t @ (tcp - corner)])
+        assert np.array_equal(K.log_kernel(np.empty(12), 1.5, wrench, state, tcp, corner, rot_t), expected)
+
+
+def test_weld_force_kernel_matches_numpy():
+    rng = np.random.default_rng(11)
+    kind = 0
+    for _ in range(500):
+        n = 20
+        efc_type, efc_id, efc_force = rng.integers(0, 3, n), rng.integers(0, 3, n), rng.standard_normal(n)
+        rows = efc_force[(efc_type == kind) & (efc_id == 1)][:3]
+        assert K.weld_force_kernel(efc_type, efc_id, efc_force, n, kind, 1) == np.linalg.norm(rows)
+
+
+def _can_at_cup_reference(xpos, xmat, tcp_body, tool_body, bodies, heights, limits):
+    """The numpy look at the cup the kernel replaces."""
+    tcp, tool_axis = xpos[tcp_body], xmat[tool_body].reshape(3, 3)[:, 2]
+    for index, (body, height) in enumerate(zip(bodies, heights)):
+        axis = xmat[body].reshape(3, 3)[:, 2]
+        offset = tcp - (xpos[body] + 0.5 * height * axis)
+        along = float(offset @ axis)
+        lateral = float(np.linalg.norm(offset - along * axis))
+        angle = math.acos(min(1.0, max(-1.0, -float(tool_axis @ axis))))
+        if abs(along) <= limits[0] and lateral <= limits[1] and angle <= limits[2]:
+            return index
+    return -1
+
+
+def test_cup_kernel_matches_numpy():
+    rng = np.random.default_rng(12)
+    heights = np.array([0.10, 0.12, 0.08])
+    limits = np.array([0.005, 0.012, 0.2])
+    found = 0
+    for _ in range(3000):
+        # Bodies 0 (TCP) and 1 (tool), cans 2-4: the TCP near some can's top face, the tool about upside down.
+        xpos = rng.uniform(-0.2, 0.2, (5, 3))
+        xmat = np.array([_rotation(rng, 0.25) for _ in range(5)])
+        xmat[1] = (_rotation(rng, 0.25).reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])).ravel()
+        can = rng.integers(2, 5)
+        axis = xmat[can].reshape(3, 3)[:, 2]
+        xpos[0] = xpos[can] + 0.5 * heights[can - 2] * axis + rng.normal(0.0, 0.006, 3)
+        expected = _can_at_cup_reference(xpos, xmat, 0, 1, [2, 3, 4], heights, limits)
+        assert K.cup_kernel(xpos, xmat, 0, 1, np.array([2, 3, 4]), 0.5 * heights, limits) == expected
+        found += expected >= 0
+    assert 100 < found < 2900  # both outcomes, near the limits
+
+
+def _rotation(rng, scale):
+    """A rotation matrix (flattened, as MuJoCo's xmat) by a random small rotation vector."""
+    quat = np.empty(4)
+    mujoco.mju_axisAngle2Quat(quat, rng.standard_normal(3), rng.normal(0.0, scale))
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat
+
+
+def _contact_model(cone):
     model = mujoco.MjModel.from_xml_string(f"""
     <mujoco><option cone="{cone}"/>
       <worldbody><geom type="plane" size="1 1 .1"/>
         <body pos="0 0 .05"><freejoint/><geom type="box" size=".05 .05 .05" condim="3"/></body>
         <body pos=".3 0 .05"><freejoint/><geom type="sphere" size=".05" condim="1"/></body>
+        <body pos="-.3 0 .05"><freejoint/><geom type="box" size=".05 .05 .05" condim="3"/></body>
       </worldbody></mujoco>""")
     data = mujoco.MjData(model)
     data.qvel[0] = 0.3  # sliding: friction forces in the tangent directions
+    data.qvel[13] = -0.2
     for _ in range(20):
         mujoco.mj_step(model, data)
-    n = data.ncon
-    assert n > 1
-    robot = np.array([False, True, True])  # the box and the sphere against the plane (geom1)
-    index, sign, forces = np.zeros(n, np.intp), np.zeros(n), np.zeros((n, 3, 1))
-    c = data.contact
-    k = K.robot_contacts_kernel(c.geom, c.efc_address, c.dim, c.friction, data.efc_force, n, robot, -1,
-                                cone == "pyramidal", index, sign, forces)
-    assert k == n and np.all(sign == 1.0)
-    wrench = np.zeros(6)
-    for i in range(n):
+    return model, data
+
+
+@pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
+def test_contact_force_kernel_matches_mj_contact_force(cone):
+    model, data = _contact_model(cone)
+    assert data.ncon > 1
+    c, force, wrench = data.contact, np.empty(3), np.zeros(6)
+    tangential = False
+    for i in range(data.ncon):
+        K.contact_force_kernel(c.efc_address, c.dim, c.friction, data.efc_force, i, cone == "pyramidal", force)
         mujoco.mj_contactForce(model, data, i, wrench)
-        assert np.array_equal(forces[i, :, 0], wrench[:3])
-    assert np.any(forces[:, 1:] != 0.0)
+        assert np.array_equal(force, wrench[:3])
+        tangential |= bool(np.any(force[1:] != 0.0))
+    assert tangential
+
+
+@pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
+@pytest.mark.parametrize("held", [-1, 3])
+def test_robot_contact_force_kernel_matches_numpy(cone, held):
+    model, data = _contact_model(cone)
+    robot = np.array([False, True, True, False])  # the box and the sphere (and the held box, geom 3)
+    c, wrench, total = data.contact, np.zeros(6), np.zeros(3)
+    for i in range(data.ncon):
+        g1, g2 = c.geom[i]
+        first, second = robot[g1] or g1 == held, robot[g2] or g2 == held
+        if first != second:
+            mujoco.mj_contactForce(model, data, i, wrench)
+            world = c.frame[i].reshape(3, 3).T @ wrench[:3]
+            total = total + world if second else total - world
+    magnitude = K.robot_contact_force_kernel(c.geom, c.efc_address, c.dim, c.friction, c.frame, data.efc_force,
+                                              data.ncon, robot, held, cone == "pyramidal")
+    assert magnitude == np.linalg.norm(total) > 0.0

@@ -6,9 +6,10 @@ costs ~1 us of interpreter overhead, which made the Python side cost more than t
 kernel here does one piece in one call. They are private: the modules that own the mathematics
 (sim.servo, sim.paths, sim.world, sim.safety) document it and call them. The arithmetic is the
 same, operation for operation, as the numpy code it replaces, so episodes stay the same bit for
-bit; the products that numpy hands to BLAS (3x3 matrix-vector products, dots) stay in numpy,
-whose fused multiply-adds a plain loop would not reproduce. ``cache=True`` keeps the compiled
-code between processes.
+bit. The products that numpy hands to BLAS (3x3 matrix-vector products, dots) are np.dot here:
+numba sends them to the same OpenBLAS routines, whose fused multiply-adds a plain loop would not
+reproduce (tests/test_sim_kernels.py compares them with numpy bit for bit). ``cache=True`` keeps
+the compiled code between processes.
 """
 
 from __future__ import annotations
@@ -93,13 +94,23 @@ def random_path_kernel(t, start, ramp, offset, terms, shift, out):
 
 
 @njit(cache=True)
-def plate_kernel(torque_c, force, com, origin, out):
-    """The plate's force and its moment about the sensor origin, tau_o = tau_c + (c - o) x f, both negated, into out (2x3)."""
+def plate_wrench_kernel(cfrc, com, origin, rot_t, out):
+    """The wrench the plate puts on the sensor into out (6), in the frame whose transposed rotation is rot_t.
+
+    cfrc: the plate's cfrc_int row (torque about the subtree's centre of mass ``com``, then force),
+    what the parent exerts on the plate; the sensor feels the opposite. Negated first, the force and
+    its moment about the sensor origin, tau_o = tau_c + (c - o) x f; then both rotated.
+    """
     r0, r1, r2 = com[0] - origin[0], com[1] - origin[1], com[2] - origin[2]
-    out[0, 0], out[0, 1], out[0, 2] = -force[0], -force[1], -force[2]
-    out[1, 0] = -(torque_c[0] + (r1 * force[2] - r2 * force[1]))
-    out[1, 1] = -(torque_c[1] + (r2 * force[0] - r0 * force[2]))
-    out[1, 2] = -(torque_c[2] + (r0 * force[1] - r1 * force[0]))
+    force = np.empty(3)
+    torque = np.empty(3)
+    force[0], force[1], force[2] = -cfrc[3], -cfrc[4], -cfrc[5]
+    torque[0] = -(cfrc[0] + (r1 * cfrc[5] - r2 * cfrc[4]))
+    torque[1] = -(cfrc[1] + (r2 * cfrc[3] - r0 * cfrc[5]))
+    torque[2] = -(cfrc[2] + (r0 * cfrc[4] - r1 * cfrc[3]))
+    out[:3] = np.dot(rot_t, force)
+    out[3:] = np.dot(rot_t, torque)
+    return out
 
 
 @njit(cache=True)
@@ -118,18 +129,39 @@ def ft_kernel(wrench, params, draws, row):
 
 
 @njit(cache=True)
-def weld_rows_kernel(efc_type, efc_id, efc_force, n, kind, weld, out):
-    """The first (up to) three forces of the rows of constraint ``weld`` of type ``kind`` into out (zeros after); returns how many."""
+def weld_force_kernel(efc_type, efc_id, efc_force, n, kind, weld):
+    """Norm of the first (up to) three forces of the rows of constraint ``weld`` of type ``kind`` (0 for none)."""
+    force = np.zeros(3)
     count = 0
     for r in range(n):
         if efc_type[r] == kind and efc_id[r] == weld:
-            out[count] = efc_force[r]
+            force[count] = efc_force[r]
             count += 1
             if count == 3:
-                return count
-    for i in range(count, 3):
-        out[i] = 0.0
-    return count
+                break
+    return math.sqrt(np.dot(force, force))
+
+
+@njit(cache=True)
+def cup_kernel(xpos, xmat, tcp_body, tool_body, can_bodies, half_heights, limits):
+    """The first can whose top face is at the cup (-1 for none); limits: distance, offset, angle.
+
+    Along the can's axis the TCP is within ``distance`` of the top face's centre, off the axis
+    within ``offset``, and the tool axis points against the can's axis within ``angle``.
+    """
+    tcp = xpos[tcp_body]
+    tool_axis = xmat[tool_body].reshape(3, 3)[:, 2].copy()
+    for index in range(can_bodies.size):
+        body = can_bodies[index]
+        axis = xmat[body].reshape(3, 3)[:, 2].copy()
+        offset = tcp - (xpos[body] + half_heights[index] * axis)
+        along = np.dot(offset, axis)
+        lateral_offset = offset - along * axis
+        lateral = math.sqrt(np.dot(lateral_offset, lateral_offset))
+        angle = math.acos(min(1.0, max(-1.0, -np.dot(tool_axis, axis))))
+        if abs(along) <= limits[0] and lateral <= limits[1] and angle <= limits[2]:
+            return index
+    return -1
 
 
 @njit(cache=True)
@@ -146,49 +178,49 @@ def joint_limit_kernel(qpos, address, lower, upper, at_limit):
 
 
 @njit(cache=True)
-def robot_contacts_kernel(geom, efc_address, dim, friction, efc_force, n, robot, held, pyramidal, index, sign, forces):
-    """The contacts of the robot (robot geoms and geom ``held``, -1 for none) against the rest.
+def contact_force_kernel(efc_address, dim, friction, efc_force, i, pyramidal, out):
+    """Contact i's force in its contact frame into out (3), as mj_contactForce gives it (decoded for pyramidal cones)."""
+    out[0] = out[1] = out[2] = 0.0
+    adr, cdim = efc_address[i], dim[i]
+    if adr < 0:
+        return out
+    if pyramidal and cdim > 1:
+        normal = 0.0
+        for e in range(2 * (cdim - 1)):
+            normal += efc_force[adr + e]
+        out[0] = normal
+        for e in range(min(cdim - 1, 2)):
+            out[1 + e] = (efc_force[adr + 2 * e] - efc_force[adr + 2 * e + 1]) * friction[i, e]
+    else:
+        for e in range(min(cdim, 3)):
+            out[e] = efc_force[adr + e]
+    return out
 
-    Writes each one's contact index, sign (+1 where the robot is geom2) and force in the contact
-    frame into forces (k, 3, 1) (what mj_contactForce gives: efc_force rows, decoded for pyramidal cones); returns how many.
+
+@njit(cache=True)
+def robot_contact_force_kernel(geom, efc_address, dim, friction, frame, efc_force, n, robot, held, pyramidal):
+    """Norm of the net contact force on the robot (robot geoms and geom ``held``, -1 for none) from the rest.
+
+    Each contact's force, turned into the world (the frame's rows are the contact axes) and signed
+    as the force on the robot (+ where the robot is geom2), added in contact order.
     """
-    k = 0
+    total = np.zeros(3)
+    force = np.empty(3)
     for i in range(n):
         g1, g2 = geom[i, 0], geom[i, 1]
         first = robot[g1] or g1 == held
         second = robot[g2] or g2 == held
         if first == second:  # not the robot, or the robot against itself
             continue
-        index[k] = i
-        sign[k] = 1.0 if second else -1.0
-        forces[k, 0, 0] = forces[k, 1, 0] = forces[k, 2, 0] = 0.0
-        adr, cdim = efc_address[i], dim[i]
-        if adr >= 0:
-            if pyramidal and cdim > 1:
-                normal = 0.0
-                for e in range(2 * (cdim - 1)):
-                    normal += efc_force[adr + e]
-                forces[k, 0, 0] = normal
-                for e in range(min(cdim - 1, 2)):
-                    forces[k, 1 + e, 0] = (efc_force[adr + 2 * e] - efc_force[adr + 2 * e + 1]) * friction[i, e]
-            else:
-                for e in range(min(cdim, 3)):
-                    forces[k, e, 0] = efc_force[adr + e]
-        k += 1
-    return k
-
-
-@njit(cache=True)
-def signed_sum_kernel(world_forces, sign, k, total):
-    """total = sum of sign_i * world_forces_i (k, 3, 1) over the first k, added in order."""
-    total[0] = total[1] = total[2] = 0.0
-    for i in range(k):
-        if sign[i] > 0.0:
+        contact_force_kernel(efc_address, dim, friction, efc_force, i, pyramidal, force)
+        world = np.dot(frame[i].copy().reshape(3, 3).T, force)  # copied: MjContact rows are strided
+        if second:
             for e in range(3):
-                total[e] += world_forces[i, e, 0]
+                total[e] += world[e]
         else:
             for e in range(3):
-                total[e] -= world_forces[i, e, 0]
+                total[e] -= world[e]
+    return math.sqrt(np.dot(total, total))
 
 
 @njit(cache=True)
@@ -236,14 +268,17 @@ def imu_kernel(state, mount, bias, params, draws, row):
 
 
 @njit(cache=True)
-def log_kernel(out, time, wrench, state, tcp, corner, offset):
-    """log_sample's first nine values into out, and the TCP's offset from the plate corner (world)."""
+def log_kernel(out, time, wrench, state, tcp, corner, corner_rot_t):
+    """SimWorld.log_sample into out (12): time, force, base pose and velocity, the TCP in the corner frame."""
     out[0] = time
+    offset = np.empty(3)
     for i in range(3):
         out[1 + i] = wrench[i]
         out[4 + i] = state[0, i]
         offset[i] = tcp[i] - corner[i]
     out[7], out[8] = state[1, 0], state[1, 1]
+    out[9:12] = np.dot(corner_rot_t, offset)
+    return out
 
 
 @njit(cache=True)

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from mobitasc.robots import ARM_JOINTS
-from mobitasc.sim._kernels import joint_limit_kernel, robot_contacts_kernel, signed_sum_kernel
+from mobitasc.sim._kernels import joint_limit_kernel, robot_contact_force_kernel
 from mobitasc.sim.scene import ARM_BITS
 
 JOINT_LIMIT_TOLERANCE = 1e-3  # rad: a joint this close to its limit is at it
@@ -35,18 +35,9 @@ class SafetyMonitor:
         self._lower = world.robot.position_lower[arm] + JOINT_LIMIT_TOLERANCE
         self._upper = world.robot.position_upper[arm] - JOINT_LIMIT_TOLERANCE
         self._at_limit = np.zeros(len(arm), bool)
-        self._grow(0)
-        self._total = np.zeros(3)
         self.max_force = 0.0  # N
         self.max_force_time: float | None = None
         self.joint_limit_hits = 0  # times a joint came to its limit (entering, not periods spent there)
-
-    def _grow(self, n: int) -> None:
-        # Per-contact buffers of the robot's contacts; MuJoCo's contact count has no fixed bound.
-        size = max(8, n)
-        self._index = np.zeros(size, np.intp)
-        self._sign = np.zeros(size)
-        self._forces = np.zeros((size, 3, 1))
 
     def observe(self, world) -> None:
         d = world.data
@@ -56,32 +47,22 @@ class SafetyMonitor:
         n = d.ncon
         if not n:
             return
-        if n > len(self._index):
-            self._grow(n)
         contact = d.contact
         held = -1 if world.held_can is None else int(world.scene.can_geom[world.held_can])
-        # The robot's contacts against the rest (not against itself), their forces in the contact
-        # frame as mj_contactForce gives them, each signed as the force on the robot.
-        k = robot_contacts_kernel(
+        # The robot's contacts against the rest (not against itself), their forces as
+        # mj_contactForce gives them, into the world and signed as the force on the robot.
+        magnitude = robot_contact_force_kernel(
             contact.geom,
             contact.efc_address,
             contact.dim,
             contact.friction,
+            contact.frame,
             d.efc_force,
             n,
             self._arm_geoms,
             held,
             self._pyramidal,
-            self._index,
-            self._sign,
-            self._forces,
         )
-        if not k:
-            return
-        # Into the world: the frame's rows are the contact axes (numpy's matrix-vector products).
-        frames = contact.frame[self._index[:k]].reshape(k, 3, 3).transpose(0, 2, 1)
-        signed_sum_kernel(np.matmul(frames, self._forces[:k]), self._sign, k, self._total)
-        magnitude = math.sqrt(self._total @ self._total)  # np.linalg.norm without its dispatch
         if magnitude > self.max_force:
             self.max_force, self.max_force_time = magnitude, world.time
 

@@ -39,9 +39,10 @@ from mobitasc.sim._kernels import (
     any_greater,
     base_force_kernel,
     base_state_kernel,
+    cup_kernel,
     log_kernel,
-    plate_kernel,
-    weld_rows_kernel,
+    plate_wrench_kernel,
+    weld_force_kernel,
 )
 from mobitasc.sim.base_drive import (
     BaseDrive,
@@ -303,21 +304,21 @@ class SimWorld:
         self._can_radii = np.array([c.radius for c in scene.cans])
         self._can_heights = np.array([c.height for c in scene.cans])
         self._plate_root = int(self.model.body_rootid[scene.plate_body])
-        # The F/T sensor's inputs (plate_wrench): cfrc_int's torque and force rows, the plate
-        # subtree's centre of mass, the site's origin and its rotation transposed.
-        self._plate_torque_c = d.cfrc_int[scene.plate_body, :3]
-        self._plate_force = d.cfrc_int[scene.plate_body, 3:]
+        # The F/T sensor's inputs (plate_wrench): the plate's cfrc_int row, the plate subtree's
+        # centre of mass, the site's origin and its rotation transposed.
+        self._plate_cfrc = d.cfrc_int[scene.plate_body]
         self._plate_com = d.subtree_com[self._plate_root]
         self._ft_origin = d.site_xpos[scene.ft_site]
         self._ft_rot_t = d.site_xmat[scene.ft_site].reshape(3, 3).T
-        self._plate_negated = np.empty((2, 3))
-        self._weld_force = np.zeros(3)
+        # The gripper's look at the cup (_can_at_cup): half the cans' heights and the capture limits.
+        g = config.gripper
+        self._can_half_heights = np.array([0.5 * c.height for c in scene.cans])
+        self._capture_limits = np.array([g.capture_distance, g.capture_offset, g.capture_angle])
         # log_sample's inputs: the TCP's and the plate corner's positions, the corner's rotation transposed.
         corner = scene.link_body["plate_corner"]
         self._tcp_position = self._xpos[scene.tcp_body]
         self._corner_position = self._xpos[corner]
         self._corner_rot_t = self._xmat[corner].reshape(3, 3).T
-        self._tcp_offset = np.empty(3)
         self._truth_every = max(1, round(1.0 / (config.truth_rate * self.dt)))
         self.reset()
 
@@ -434,8 +435,11 @@ class SimWorld:
         # The F/T reading uses the last step's dynamics (forces, accelerations): read it first.
         self._read_ft(self.time - dt)
         # Then bring positions to the end of the period, so that the feedback, the truth and the
-        # gripper's look at the cup all see one instant.
-        self._write_base(drive.prepare(self.time))
+        # gripper's look at the cup all see one instant. The base force waits for the next step,
+        # whose write at this same time sets it (M and the bias are unchanged until then).
+        base_state_kernel(
+            drive.prepare(self.time), self._qpos, self._qvel, self._base_acc, self._base_qpos, self._base_dof
+        )
         mujoco.mj_kinematics(m, d)
         self._update_gripper()
         self.injector.after_period(self)
@@ -508,20 +512,9 @@ class SimWorld:
         a spatial force at the subtree's centre of mass in world axes) of the last physics step.
         """
         mujoco.mj_rnePostConstraint(self.model, self.data)
-        # cfrc_int is what the parent exerts on the plate; the sensor feels the opposite. The
-        # negation goes first (the rotation is linear): then the rotation writes the result.
-        negated = self._plate_negated
-        plate_kernel(
-            self._plate_torque_c,
-            self._plate_force,
-            self._plate_com,
-            self._ft_origin,
-            negated,
+        return plate_wrench_kernel(
+            self._plate_cfrc, self._plate_com, self._ft_origin, self._ft_rot_t, np.empty(6)
         )
-        out = np.empty(6)
-        np.matmul(self._ft_rot_t, negated[0], out=out[:3])
-        np.matmul(self._ft_rot_t, negated[1], out=out[3:])
-        return out
 
     def _read_ft(self, t_capture: float) -> None:
         wrench = self.plate_wrench()
@@ -562,29 +555,23 @@ class SimWorld:
         if self.held_can is None:
             return 0.0
         d = self.data
-        force = self._weld_force  # the first three rows of the weld's constraint force
+        # The weld's first three rows: its force.
         weld = self.scene.can_weld[self.held_can]
-        if not weld_rows_kernel(d.efc_type, d.efc_id, d.efc_force, d.nefc, _EQUALITY, weld, force):
-            return 0.0
-        return math.sqrt(force @ force)  # what np.linalg.norm computes, without its dispatch
+        return weld_force_kernel(d.efc_type, d.efc_id, d.efc_force, d.nefc, _EQUALITY, weld)
 
     def _can_at_cup(self) -> int | None:
-        d, scene, g = self.data, self.scene, self.config.gripper
-        tcp = d.xpos[scene.tcp_body]
-        tool_axis = d.xmat[scene.tool_body].reshape(3, 3)[:, 2]
-        for index, (body, can) in enumerate(zip(scene.can_body, scene.cans)):
-            axis = d.xmat[body].reshape(3, 3)[:, 2]
-            offset = tcp - (d.xpos[body] + 0.5 * can.height * axis)
-            along = float(offset @ axis)
-            lateral = float(np.linalg.norm(offset - along * axis))
-            angle = math.acos(min(1.0, max(-1.0, -float(tool_axis @ axis))))
-            if (
-                abs(along) <= g.capture_distance
-                and lateral <= g.capture_offset
-                and angle <= g.capture_angle
-            ):
-                return index
-        return None
+        """The first can whose top face is at the cup (GripperConfig's capture limits), None for none."""
+        scene = self.scene
+        index = cup_kernel(
+            self._xpos,
+            self._xmat,
+            scene.tcp_body,
+            scene.tool_body,
+            self._can_bodies,
+            self._can_half_heights,
+            self._capture_limits,
+        )
+        return None if index < 0 else index
 
     def _attach(self, index: int) -> None:
         m, d, scene = self.model, self.data, self.scene
@@ -635,17 +622,15 @@ class SimWorld:
         """The few truths an episode logs each period, written into ``out`` (12 values): time; the true
         F/T force (3); base pose x, y, yaw and velocity x, y; the TCP position in the plate corner
         frame (3). The same values as from :meth:`truth`, without building all of it."""
-        log_kernel(
+        return log_kernel(
             out,
             self.time,
             self.true_wrench,
             self.drive.state,
             self._tcp_position,
             self._corner_position,
-            self._tcp_offset,
+            self._corner_rot_t,
         )
-        np.matmul(self._corner_rot_t, self._tcp_offset, out=out[9:12])
-        return out
 
     def description_q(self) -> np.ndarray:
         """The robot description's q (Pinocchio order) for the current MuJoCo state."""
@@ -659,7 +644,7 @@ class SimWorld:
     def feedback(self, measurements: list[Measurement]) -> Feedback:
         return Feedback(
             time=self.time,
-            q=self.data.qpos[self._aq].copy(),
+            q=self._qpos[self._aq].copy(),
             measurements=measurements,
             wrench=None if self.wrench is None else self.wrench.copy(),
             gripper_holding=self.held_can is not None,
