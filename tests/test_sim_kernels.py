@@ -8,6 +8,7 @@ import pytest
 
 from mobitasc.sim import _kernels as K
 from mobitasc.sim._kernels import warp_kernel
+from mobitasc.sim.base_drive import BaseDriveConfig, WheelKinematics
 from mobitasc.sim.paths import RandomPathConfig, RandomSmoothPath
 from mobitasc.sim.sensors import _DrawBlock
 from mobitasc.sim.servo import JointServo, ServoConfig
@@ -205,3 +206,29 @@ def test_robot_contact_force_kernel_matches_numpy(cone, held):
     magnitude = K.robot_contact_force_kernel(c.geom, c.efc_address, c.dim, c.friction, c.frame, data.efc_force,
                                               data.ncon, robot, held, cone == "pyramidal")
     assert magnitude == np.linalg.norm(total) > 0.0
+
+
+def _quantize(value, step):
+    return np.round(value / step) * step if step > 0.0 else value
+
+
+@pytest.mark.parametrize("steps", [(0.003, 0.0004), (0.0, 0.0)])
+def test_encoder_kernel_matches_numpy(steps):
+    kinematics = WheelKinematics(BaseDriveConfig().wheel_positions, 0.075)
+    rng = np.random.default_rng(13)
+    radii = 0.075 * (1.0 + 0.002 * rng.standard_normal(4))
+    settings = np.array([0.075, 0.01, steps[0], 0.002, steps[1]])
+    steer, expected_steer = np.zeros(4), np.zeros(4)
+    for k in range(2000):
+        twist = rng.standard_normal(3) * 0.3 if k % 10 else np.zeros(3)  # at rest now and then: angles kept
+        draws = rng.standard_normal((2, 8))
+        # The numpy steps of WheelEncoder.sample that the kernel replaces.
+        speeds, expected_steer[:] = kinematics.wheel_states(twist, expected_steer)
+        speeds *= 0.075 / radii
+        expected = kinematics.twist_from_wheels(
+            _quantize(speeds + 0.01 * draws[1, :4], steps[0]),
+            _quantize(expected_steer + 0.002 * draws[1, 4:], steps[1]),
+        )
+        v = kinematics.contact_velocities(twist)
+        values = K.encoder_kernel(v, np.arctan2(v[:, 1], v[:, 0]), steer, radii, settings, kinematics.pinv, draws, 1)
+        assert np.array_equal(values, expected) and np.array_equal(steer, expected_steer)

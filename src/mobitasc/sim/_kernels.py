@@ -268,6 +268,38 @@ def imu_kernel(state, mount, bias, params, draws, row):
 
 
 @njit(cache=True)
+def encoder_kernel(v, direction, steer, radii, settings, pinv, draws, row):
+    """A wheel encoder reading (WheelEncoder.sample): the body twist from noisy, quantized wheel speeds and steering angles.
+
+    v: (n, 2) wheel contact velocities, direction: their angles; steer (the steering angles, updated)
+    as in WheelKinematics.wheel_states; true speeds from the true radii; draws[row]: the speeds'
+    noise, then the angles'; settings: nominal radius, speed noise and step, steer noise and step.
+    """
+    radius, speed_noise, speed_step, steer_noise, steer_step = (
+        settings[0], settings[1], settings[2], settings[3], settings[4]
+    )
+    n = steer.size
+    measured = np.empty(2 * n)
+    for i in range(n):
+        speed = math.hypot(v[i, 0], v[i, 1]) / radius
+        previous = steer[i]
+        angle = direction[i] if speed > 1e-12 else previous
+        # The angle nearest the previous one, modulo pi: turn at most 90 degrees, reverse the wheel instead.
+        now = previous + np.remainder(angle - previous + 0.5 * np.pi, np.pi) - 0.5 * np.pi
+        steer[i] = now
+        speed = (speed if math.cos(now - angle) >= 0.0 else -speed) * (radius / radii[i])
+        speed = speed + speed_noise * draws[row, i]
+        if speed_step > 0.0:
+            speed = np.rint(speed / speed_step) * speed_step  # np.round: half to even, as rint
+        angle = now + steer_noise * draws[row, n + i]
+        if steer_step > 0.0:
+            angle = np.rint(angle / steer_step) * steer_step
+        measured[2 * i] = speed * radius * math.cos(angle)
+        measured[2 * i + 1] = speed * radius * math.sin(angle)
+    return np.dot(pinv, measured)
+
+
+@njit(cache=True)
 def log_kernel(out, time, wrench, state, tcp, corner, corner_rot_t):
     """SimWorld.log_sample into out (12): time, force, base pose and velocity, the TCP in the corner frame."""
     out[0] = time

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from mobitasc.interface import Measurement
-from mobitasc.sim._kernels import ft_kernel, imu_kernel, imu_true_kernel
+from mobitasc.sim._kernels import encoder_kernel, ft_kernel, imu_kernel, imu_true_kernel
 from mobitasc.sim.base_drive import WheelKinematics
 from mobitasc.sim.validate import check_interval, check_range
 
@@ -156,10 +156,6 @@ class _DrawBlock:
         return self.row - 1
 
 
-def _quantize(value: np.ndarray, step: float) -> np.ndarray:
-    return np.round(value / step) * step if step > 0.0 else value
-
-
 class Imu:
     """Accelerometer from the true acceleration of its mounting point; gyro from the yaw rate."""
 
@@ -218,11 +214,11 @@ class WheelEncoder:
         self.steer = np.zeros(n)  # true steering angles now
         self.radii = np.full(n, kinematics.radius)  # true wheel radii
         c = config
-        self._speed_step = (
-            2 * math.pi / c.counts_per_rev * c.rate if c.counts_per_rev else 0.0
-        )
-        self._steer_step = (
-            2 * math.pi / c.steer_counts_per_rev if c.steer_counts_per_rev else 0.0
+        speed_step = 2 * math.pi / c.counts_per_rev * c.rate if c.counts_per_rev else 0.0
+        steer_step = 2 * math.pi / c.steer_counts_per_rev if c.steer_counts_per_rev else 0.0
+        # For the kernel: the nominal radius, then each noise and its quantization step (0: none).
+        self._settings = np.array(
+            [kinematics.radius, c.speed_noise, speed_step, c.steer_noise, steer_step]
         )
         self.next_time = 0.0
 
@@ -233,24 +229,24 @@ class WheelEncoder:
         self.radii[:] = self.kinematics.radius * (
             1.0 + self.config.radius_error * rng.standard_normal(n)
         )
+        # A sample's draws: the speeds' noise, then the steering angles'.
+        self._draws = _DrawBlock(rng, 2 * n)
         self.next_time = 0.0
         self._count = 0
 
     def sample(self, t: float, twist: np.ndarray) -> Measurement:
-        c, n = self.config, len(self.steer)
-        # True wheel speeds come from the true radii; the base computer assumes the nominal one.
-        speeds, self.steer[:] = self.kinematics.wheel_states(twist, self.steer)
-        speeds *= self.kinematics.radius / self.radii
-        measured_speed = _quantize(
-            speeds + c.speed_noise * self.rng.standard_normal(n), self._speed_step
+        kinematics, draws = self.kinematics, self._draws
+        # WheelKinematics.wheel_states, the encoders' noise and counts and twist_from_wheels in one
+        # kernel; the contact velocities' directions before it, by numpy's arctan2 (not libm's).
+        v = kinematics.contact_velocities(twist)
+        direction = np.arctan2(v[:, 1], v[:, 0])
+        row = draws.next_row()
+        values = encoder_kernel(
+            v, direction, self.steer, self.radii, self._settings, kinematics.pinv, draws.draws, row
         )
-        measured_steer = _quantize(
-            self.steer + c.steer_noise * self.rng.standard_normal(n), self._steer_step
-        )
-        values = self.kinematics.twist_from_wheels(measured_speed, measured_steer)
         self._count += 1
         self.next_time = self._count * self.period
-        return Measurement("wheel", t, t + c.delay, values)
+        return Measurement("wheel", t, t + self.config.delay, values)
 
 
 class Camera:
