@@ -232,3 +232,13 @@ def test_encoder_kernel_matches_numpy(steps):
         v = kinematics.contact_velocities(twist)
         values = K.encoder_kernel(v, np.arctan2(v[:, 1], v[:, 0]), steer, radii, settings, kinematics.pinv, draws, 1)
         assert np.array_equal(values, expected) and np.array_equal(steer, expected_steer)
+
+
+def test_step_kernel_writes_the_base_and_the_controls():
+    rng = np.random.default_rng(14)
+    state, rows = rng.standard_normal((3, 3)), rng.standard_normal((2, 4))
+    qpos, qvel, acc, ctrl = np.zeros(8), np.zeros(7), np.zeros(7), np.zeros(6)
+    K.step_kernel(state, qpos, qvel, acc, np.array([0, 1, 5]), np.array([0, 2, 3]), ctrl, np.array([1, 2, 4, 5]), rows, 1)
+    assert np.array_equal(qpos[[0, 1, 5]], state[0]) and np.count_nonzero(qpos) == 3
+    assert np.array_equal(qvel[[0, 2, 3]], state[1]) and np.array_equal(acc[[0, 2, 3]], state[2])
+    assert np.array_equal(ctrl[[1, 2, 4, 5]], rows[1]) and np.count_nonzero(ctrl) == 4

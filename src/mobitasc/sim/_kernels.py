@@ -323,6 +323,14 @@ def base_state_kernel(state, qpos, qvel, acc, qpos_address, dof_address):
 
 
 @njit(cache=True)
+def step_kernel(state, qpos, qvel, acc, qpos_address, dof_address, ctrl, ctrl_address, rows, k):
+    """base_state_kernel, and row k of the servo's controls into ctrl at ctrl_address."""
+    base_state_kernel(state, qpos, qvel, acc, qpos_address, dof_address)
+    for j in range(ctrl_address.size):
+        ctrl[ctrl_address[j]] = rows[k, j]
+
+
+@njit(cache=True)
 def base_force_kernel(mass_acc, bias, applied, dof_address):
     """applied = M a + bias on the base's rows."""
     for i in range(3):

@@ -42,6 +42,7 @@ from mobitasc.sim._kernels import (
     cup_kernel,
     log_kernel,
     plate_wrench_kernel,
+    step_kernel,
     weld_force_kernel,
 )
 from mobitasc.sim.base_drive import (
@@ -289,7 +290,7 @@ class SimWorld:
         self._base_dof = np.asarray(scene.base_dof, np.intp)
         self._aq = self._as_slice(scene.arm_qpos)
         self._ad = self._as_slice(scene.arm_dof)
-        self._ctrl = self._as_slice(scene.arm_actuators)
+        self._ctrl = np.asarray(scene.arm_actuators, np.intp)
         self._base_acc = np.zeros(
             self.model.nv
         )  # the base's acceleration as a full qacc vector
@@ -297,6 +298,7 @@ class SimWorld:
         # MjData's arrays keep their buffers for its lifetime; each attribute read builds a new view.
         d = self.data
         self._qpos, self._qvel, self._ctrl_array = d.qpos, d.qvel, d.ctrl
+        self._servo_rows = self.servo.rows
         self._qfrc_applied, self._qfrc_bias = d.qfrc_applied, d.qfrc_bias
         self._xpos, self._xmat, self._xquat = d.xpos, d.xmat, d.xquat
         self._warning_number = d.warning.number
@@ -363,8 +365,7 @@ class SimWorld:
             d.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
             m.geom_conaffinity[geom] = CAN_BITS[1]
         self.servo.reset(self.home)
-        d.ctrl[self._ctrl] = self.servo.rows[0]
-        self._write_base(self.drive.prepare(0.0))
+        self._write_step(self.drive.prepare(0.0), 0)
         mujoco.mj_forward(m, d)
         self.step_index = 0
         self.time = 0.0
@@ -396,9 +397,19 @@ class SimWorld:
         self._next_event = 0
 
     # ----------------------------------------------------------------- stepping
-    def _write_base(self, state: np.ndarray) -> None:
-        base_state_kernel(
-            state, self._qpos, self._qvel, self._base_acc, self._base_qpos, self._base_dof
+    def _write_step(self, state: np.ndarray, substep: int) -> None:
+        """The inputs of a physics step: the base state, the servo's controls of ``substep``, the base force."""
+        step_kernel(
+            state,
+            self._qpos,
+            self._qvel,
+            self._base_acc,
+            self._base_qpos,
+            self._base_dof,
+            self._ctrl_array,
+            self._ctrl,
+            self._servo_rows,
+            substep,
         )
         # M a + bias on the base rows (M includes the large armature): the base accelerates as
         # prescribed whatever rests on it (see base_drive). M and the bias are the previous step's.
@@ -418,13 +429,11 @@ class SimWorld:
         if command.gripper_on is not None:
             self._switch_gripper(bool(command.gripper_on))
         m, d, dt = self.model, self.data, self.dt
-        rows, ctrl, drive = self.servo.rows, self._ctrl, self.drive
-        ctrl_array = self._ctrl_array
+        drive, write_step = self.drive, self._write_step
         for k in range(self.substeps):
             t = self.step_index * dt
             state = drive.prepare(t)
-            self._write_base(state)
-            ctrl_array[ctrl] = rows[k]
+            write_step(state, k)
             if self.step_index >= self._next_event:
                 self._sample(t, state)
             mujoco.mj_step(m, d)
