@@ -139,3 +139,14 @@ def test_a_dead_robot_process_ends_the_run_with_what_it_has(tmp_path, monkeypatc
 def test_the_egm_link_needs_a_period_of_whole_4_ms(capsys):
     assert cli.main(["run", "--link", "egm", "--set", "sim.control_period=0.006"]) == 2
     assert "sim.control_period = 0.006 s: the EGM link needs a whole multiple of 0.004 s" in capsys.readouterr().err
+
+
+def test_the_control_row_kernel_writes_the_columns_as_numpy_does():
+    rng = np.random.default_rng(3)
+    force, yd_dot, chi_u_dot = rng.standard_normal(3), rng.standard_normal(6), rng.standard_normal(3)
+    expected = np.empty(len(episode.CONTROL_COLUMNS))
+    expected[:4] = 1.25, 4, 7, 2
+    expected[4:7], expected[7:10], expected[10:12] = force, yd_dot[:3], chi_u_dot[:2]
+    row = np.full(len(episode.CONTROL_COLUMNS), np.nan)
+    episode._control_row(row, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot)
+    assert np.array_equal(row, expected)

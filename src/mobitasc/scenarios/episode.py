@@ -31,6 +31,7 @@ import typing
 import numpy as np
 import pinocchio as pin
 import tyro
+from numba import njit
 
 from mobitasc.estimation.model import OMEGA, PSI
 from mobitasc.interface import Command, Feedback, RobotInterface
@@ -64,6 +65,19 @@ FEEDBACK_WATCHDOG_CYCLES = 3.25
 SETTLE_TIME = 1.0  # s simulated after the last state, before the cans are judged
 TOUCH_TOLERANCE = 0.002  # m: a can touches a wall or its neighbour within this gap
 UPRIGHT_TOLERANCE = math.radians(5.0)
+
+
+_NO_VELOCITY = np.zeros(3)  # the place's yd_dot columns while the pick is active
+
+
+@njit(cache=True)
+def _control_row(row, t, paper_state, phase, can, contact_force, yd_dot, chi_u_dot):
+    """One CONTROL_COLUMNS row in one call (as numpy slice assignments it cost ~2 us a cycle)."""
+    row[0], row[1], row[2], row[3] = t, paper_state, phase, can
+    for i in range(3):
+        row[4 + i] = contact_force[i]
+        row[7 + i] = yd_dot[i]
+    row[10], row[11] = chi_u_dot[0], chi_u_dot[1]
 
 
 def _in_frame(pose: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -331,11 +345,12 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
             feedback = robot.exchange(command)
             if count == len(rows):  # past the time limit (settling): room for as much again
                 rows = np.concatenate([rows, np.empty_like(rows)])
-            row = rows[count]
-            row[:4] = feedback.time, PAPER_STATE[machine.phase], phases[machine.phase], machine.current.index
-            row[4:7] = machine.contact_force
-            row[7:10] = machine.last.yd_dot[:3] if machine.active is machine.place else 0.0
-            row[10:12] = machine.chi_u_dot[:2]
+            phase = machine.phase
+            _control_row(
+                rows[count], feedback.time, PAPER_STATE[phase], phases[phase], machine.current.index,
+                machine.contact_force, machine.last.yd_dot if machine.active is machine.place else _NO_VELOCITY,
+                machine.chi_u_dot,
+            )
             count += 1
             if machine.finished:
                 finished_at = feedback.time if finished_at is None else finished_at
