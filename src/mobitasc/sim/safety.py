@@ -9,8 +9,6 @@ episode had, for the episode's metrics and a campaign's ``unsafe`` and ``cans_lo
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 
