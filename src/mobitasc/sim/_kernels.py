@@ -1,15 +1,17 @@
 """Compiled pieces of the simulator's control period (numba).
 
 Besides MuJoCo's own steps, a control period is a few dozen flops on 3- and 7-vectors spread over
-the servo, the base path, the F/T sensor, the gripper and the safety monitor; as numpy calls each
+the servo, the base path, the sensors, the gripper and the safety monitor; as numpy calls each
 costs ~1 us of interpreter overhead, which made the Python side cost more than the physics. Each
 kernel here does one piece in one call. They are private: the modules that own the mathematics
-(sim.servo, sim.paths, sim.world, sim.safety) document it and call them. The arithmetic is the
-same, operation for operation, as the numpy code it replaces, so episodes stay the same bit for
-bit. The products that numpy hands to BLAS (3x3 matrix-vector products, dots) are np.dot here:
-numba sends them to the same OpenBLAS routines, whose fused multiply-adds a plain loop would not
-reproduce (tests/test_sim_kernels.py compares them with numpy bit for bit). ``cache=True`` keeps
-the compiled code between processes.
+(sim.servo, sim.paths, sim.sensors, sim.world, sim.safety) document it and call them. The
+arithmetic is the same, operation for operation, as the numpy code it replaces, so episodes stay
+the same bit for bit. The products that numpy hands to BLAS (3x3 matrix-vector products, dots)
+are np.dot here: numba calls BLAS too (scipy's OpenBLAS build, numpy has its own), whose fused
+multiply-adds a plain loop would not reproduce; tests/test_sim_kernels.py compares each such
+kernel with numpy bit for bit, so a numpy or scipy upgrade that parts the two shows there.
+numpy's arctan2 is not libm's either: it stays in numpy (sim.sensors). ``cache=True`` keeps the
+compiled code between processes.
 """
 
 from __future__ import annotations

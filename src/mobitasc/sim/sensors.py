@@ -4,9 +4,9 @@ Every reading is time-stamped at capture (``t_capture``, the physics step at whi
 and becomes available to the controller at ``t_arrival`` = capture + the sensor's delay. The world
 calls :meth:`sample` only when a sensor is due (``next_time``), so sensors cost nothing between
 their samples. Randomness comes from a generator handed to :meth:`reset`, one per sensor, so the
-same seed gives the same readings bit for bit. The IMU and the F/T sensor, read hundreds of times a
-second, take their normal draws from the generator in blocks (:class:`_DrawBlock`): the same numbers
-in the same order, without a generator call per reading.
+same seed gives the same readings bit for bit. The IMU, the wheel encoders and the F/T sensor take
+their normal draws from the generator in blocks (:class:`_DrawBlock`): the same numbers in the same
+order, without a generator call per reading.
 """
 
 from __future__ import annotations
@@ -238,6 +238,7 @@ class WheelEncoder:
         kinematics, draws = self.kinematics, self._draws
         # WheelKinematics.wheel_states, the encoders' noise and counts and twist_from_wheels in one
         # kernel; the contact velocities' directions before it, by numpy's arctan2 (not libm's).
+        # True wheel speeds come from the true radii; the base computer assumes the nominal one.
         v = kinematics.contact_velocities(twist)
         direction = np.arctan2(v[:, 1], v[:, 0])
         row = draws.next_row()
