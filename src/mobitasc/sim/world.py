@@ -323,6 +323,11 @@ class SimWorld:
         self._corner_rot_t = self._xmat[corner].reshape(3, 3).T
         self._truth_every = max(1, round(1.0 / (config.truth_rate * self.dt)))
         self.reset()
+        # The gripper's kernels run first when the gripper is switched on and when it first holds a
+        # can; their first call loads the compiled code (milliseconds): here, not in the middle of a
+        # real-time episode (the EGM link). Both only read the state.
+        self._can_at_cup()
+        weld_force_kernel(d.efc_type, d.efc_id, d.efc_force, d.nefc, _EQUALITY, 0)
 
     def _make_path(self, rng: np.random.Generator) -> BasePath | None:
         kind = self.config.path
