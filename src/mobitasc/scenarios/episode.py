@@ -62,7 +62,9 @@ BAG = "rosbag"  # the MCAP log's directory in the output directory
 EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
 # Feedback silent for three cycles (two lost in a row and some jitter pass): the robot is stopped.
 FEEDBACK_WATCHDOG_CYCLES = 3.25
-SETTLE_TIME = 1.0  # s simulated after the last state, before the cans are judged
+# s simulated after the last state, before the cans are judged: the last can was released and
+# the cup retracted from it (lift_time) before that state began.
+SETTLE_TIME = 0.5
 TOUCH_TOLERANCE = 0.002  # m: a can touches a wall or its neighbour within this gap
 UPRIGHT_TOLERANCE = math.radians(5.0)
 
@@ -326,6 +328,7 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
     rows = np.empty((round(scenario.time_limit / period) + 2, len(CONTROL_COLUMNS)))  # one per cycle, written in place
     count = 0
     phases = {phase: i for i, phase in enumerate(Phase)}
+    phase = paper_state = phase_index = None
     outcome, finished_at, feedback, bag, run_log = "time limit", None, None, None, None
     try:
         if out is not None:
@@ -345,9 +348,11 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
             feedback = robot.exchange(command)
             if count == len(rows):  # past the time limit (settling): room for as much again
                 rows = np.concatenate([rows, np.empty_like(rows)])
-            phase = machine.phase
+            if machine.phase is not phase:  # the codes looked up once per state (an Enum hashes in Python)
+                phase = machine.phase
+                paper_state, phase_index = PAPER_STATE[phase], phases[phase]
             _control_row(
-                rows[count], feedback.time, PAPER_STATE[phase], phases[phase], machine.current.index,
+                rows[count], feedback.time, paper_state, phase_index, machine.current.index,
                 machine.contact_force, machine.last.yd_dot if machine.active is machine.place else _NO_VELOCITY,
                 machine.chi_u_dot,
             )
