@@ -53,7 +53,7 @@ class StrategyConfig:
     search_distance_xy: float = 0.25  # m of travel before an xy search gives up, [0.005, 0.5]
     approach_clearance: float = 0.02  # m the held can's bottom clears the tallest can on the plate while hovering in state 2 (and the cup the tallest can on the stand before the guarded pick), [0.005, 0.2]
     search_clearance: float = 0.008  # m between the held can's bottom and the plate top where state 2 ends and the guarded z search starts, [0.002, 0.1]
-    approach_margin: float = 0.008  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
+    approach_margin: float = 0.01  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
     transport_time: float = 2.0  # s for each long move: the return to the stand, the approach above a can there, and the state-2 joint-space move, [0.5, 30]
     approach_speed: float = 0.15  # m/s, mean speed of each state-2 move in f1 (level to above the search start, then down to it), [0.01, 1]
     lift_time: float = 1.0  # s for the vertical lift after the pick and the retract after the release, [0.2, 30]
