@@ -112,12 +112,16 @@ def qp_for(robot, joints=ARM_JOINTS, weights=None):
     return JointLimitQP(weights, robot.position_lower[index], robot.position_upper[index], robot.velocity_limit[index])
 
 
-def test_qp_equals_the_pseudoinverse_when_no_limit_is_active(arm_fixed):
-    chain = FeatureChain(shelf_corner_task(arm_fixed))
-    A = chain.update(np.r_[BASE_NOMINAL, ARM_HOME]).A.copy()
-    rng = np.random.default_rng(4)
+def weighted_place_qp(robot, seed):
+    """The place task's A at the home posture, a generator, random joint weights drawn from it and their QP."""
+    A = FeatureChain(shelf_corner_task(robot)).update(np.r_[BASE_NOMINAL, ARM_HOME]).A.copy()
+    rng = np.random.default_rng(seed)
     weights = rng.uniform(0.5, 2.0, 7)
-    qp = qp_for(arm_fixed, weights=weights)
+    return A, rng, weights, qp_for(robot, weights=weights)
+
+
+def test_qp_equals_the_pseudoinverse_when_no_limit_is_active(arm_fixed):
+    A, rng, weights, qp = weighted_place_qp(arm_fixed, 4)
     for _ in range(10):
         b, qdot_0 = 0.05 * rng.normal(size=6), 0.05 * rng.normal(size=7)
         qdot = qp.solve(A, b, ARM_HOME, qdot_0)
@@ -150,11 +154,7 @@ def test_qp_equals_daqp_on_the_same_problem_inside_and_at_the_bounds(arm_fixed):
     # the same optimum as daqp's own on the QP written out here, active bounds or not.
     import daqp
 
-    chain = FeatureChain(shelf_corner_task(arm_fixed))
-    A = chain.update(np.r_[BASE_NOMINAL, ARM_HOME]).A.copy()
-    rng = np.random.default_rng(6)
-    weights = rng.uniform(0.5, 2.0, 7)
-    qp = qp_for(arm_fixed, weights=weights)
+    A, rng, weights, qp = weighted_place_qp(arm_fixed, 6)
     solved = {True: 0, False: 0}
     for scale in (0.05, 0.3, 1.0, 2.0):
         for _ in range(10):
