@@ -241,6 +241,12 @@ def joint_limit_qp_work_size(m: int, n: int) -> int:
 
 
 @njit(cache=True)
+def _bound_tolerance(upper):
+    """How near a joint velocity bound a solution counts as at it: 1e-9 (1 + |upper|)."""
+    return 1e-9 * (1.0 + abs(upper))
+
+
+@njit(cache=True)
 def joint_limit_qp_kernel(q, limits, gain, A, b, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, work, lower, upper, f):
     """The QP's data in place and the damping it needs, in one call (see solver.qp).
 
@@ -269,7 +275,7 @@ def joint_limit_qp_kernel(q, limits, gain, A, b, qdot_0, use_qdot_0, threshold, 
     )
     inside = sigma > 0.0
     for i in range(n):
-        tolerance = 1e-9 * (1.0 + abs(upper[i]))
+        tolerance = _bound_tolerance(upper[i])
         if not (lower[i] + tolerance < qdot[i] < upper[i] - tolerance):
             inside = False
     return sigma, damping_squared, inside
@@ -279,7 +285,7 @@ def joint_limit_qp_kernel(q, limits, gain, A, b, qdot_0, use_qdot_0, threshold, 
 def active_bounds_kernel(x, lower, upper, active):
     """active[i]: x[i] within 1e-9 (1 + |upper[i]|) of either bound, for each of the active.size joints."""
     for i in range(active.size):
-        tolerance = 1e-9 * (1.0 + abs(upper[i]))
+        tolerance = _bound_tolerance(upper[i])
         active[i] = x[i] >= upper[i] - tolerance or x[i] <= lower[i] + tolerance
 
 

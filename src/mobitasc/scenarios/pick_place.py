@@ -279,9 +279,7 @@ class PickAndPlace:
             # The stand is fixed to the arm's base: the pick task needs no base pose.
             self.move = MinJerk(feedback.q, self._solve(self.pick, self._pick_approach_goal(self._outputs_at(self.pick, self.stand_posture)), self.stand_posture), t, s.transport_time)
         elif phase == Phase.TRANSPORT:
-            search = np.r_[self._search_start(), 0.0, POINT_DOWN]
-            hover = search.copy()
-            hover[2] = self._hover_height()
+            search, hover = self._search_and_hover()
             # The hover configuration solved from one that holds the can's bottom approach_clearance
             # above the plate: the approach's descent then stays in one family of solutions, away
             # from the limits near the plate. (Solved from the lower search start itself, the
@@ -314,9 +312,7 @@ class PickAndPlace:
             y = self._outputs(self.place, feedback)
             self.phase_origin[:] = y
             if phase == Phase.APPROACH:
-                search = np.r_[self._search_start(), 0.0, POINT_DOWN]
-                hover = search.copy()
-                hover[2] = self._hover_height()
+                search, hover = self._search_and_hover()
                 self.move = self._approach_move(y, self._unwrapped(hover, y), t)
                 self.descent_goal = self._unwrapped(search, y)
                 self._hold_all(self.place, y)
@@ -411,6 +407,13 @@ class PickAndPlace:
         # search_clearance above the plate: the guarded z search is short.
         z = self.current.reach + s.search_clearance
         return np.array([clear, y, z])
+
+    def _search_and_hover(self) -> tuple[np.ndarray, np.ndarray]:
+        """Place outputs where state 2 ends (the search start, TCP pointing down) and above it at the hover height."""
+        search = np.r_[self._search_start(), 0.0, POINT_DOWN]
+        hover = search.copy()
+        hover[2] = self._hover_height()
+        return search, hover
 
     def _hover_height(self) -> float:
         """TCP height in f1 at which the held can's bottom clears the tallest can that may stand on the plate."""
