@@ -411,8 +411,18 @@ def test_two_processes_over_loopback(two_process_session):
     assert s["proc"].exitcode == 0
     assert s["server_stats"]["ended_by"] == "comm_timeout"  # its own CommTimeout after the link stopped
     feedback, link = s["feedback"], s["link"]
-    expected = HOME + PERIOD * np.sum(s["commands"], axis=0)
-    assert np.max(np.abs(feedback.q - expected)) < 3 * 0.3 * PERIOD
+    # Every command crossed, in order (the watchdog's zeros aside; degrees on the wire round the last bit).
+    crossed = [qdot for t, qdot in s["received"] if t < s["t_ret"] and qdot.any()]
+    assert np.allclose(crossed, s["commands"], rtol=0, atol=1e-12)
+    # The robot applies in each cycle the newest reference it held when the cycle began (a late one
+    # holds the last, as a real controller does), so its position is that sum; the scheduler decides
+    # how many cycles each command was held, not the link.
+    cycles = round(feedback.time / PERIOD)
+    held = np.zeros((cycles, len(HOME)))
+    for k in range(cycles):
+        before = [qdot for t, qdot in s["received"] if t < s["sent"][k + 1]]
+        held[k] = before[-1] if before else 0.0
+    assert np.max(np.abs(feedback.q - (HOME + PERIOD * held.sum(axis=0)))) < 1e-12
     # start() hands over every reading queued before it, from the robot's first cycle (t = 0) on.
     cycles = round(feedback.time / PERIOD) + 1
     imu = sum(m.sensor == "imu" for m in s["measurements"])

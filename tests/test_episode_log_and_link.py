@@ -117,10 +117,13 @@ def test_the_egm_link_places_the_can_as_the_in_process_run_does(one_can_both_lin
 
 def test_a_dead_robot_process_ends_the_run_with_what_it_has(tmp_path, monkeypatch, capsys):
     exchange = EgmRobotProcess.exchange
+    killed = []
 
     def killing(self, command):
-        if self.link.stats.egm_accepted == 250:  # a second into the session
+        # ">=": a loaded controller takes only the newest message, so the count can step over 250.
+        if self.link.stats.egm_accepted >= 250 and not killed:  # a second into the session
             self.process.kill()
+            killed.append(self.link.stats.egm_accepted)
         return exchange(self, command)
 
     monkeypatch.setattr(EgmRobotProcess, "exchange", killing)
