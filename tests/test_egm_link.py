@@ -112,37 +112,26 @@ def test_loopback_session_follows_commands():
     link = EgmRobotInterface(EgmLinkConfig(egm_port=0, side_port=0, feedback_timeout=1.0))
     n = 250  # 1 s at 4 ms
     commands = _commands(n)
-    delivered, replies = [], []
+    delivered = []
     with ServerThread(link) as srv:
         feedback = link.start()
         delivered.append(feedback)
         for k, qdot in enumerate(commands):
             cmd = Command(qdot=qdot, base_twist=np.array([0.1, -0.05, 0.2]), gripper_on=k >= 100)
             feedback = link.exchange(cmd)
-            replies.append(time.perf_counter())
             delivered.append(feedback)
         link.stop()
     arm = srv.arm
     stats = link.stats
 
-    # The robot applies exactly the references it was sent, in order, a cycle after they left.
-    applied = np.array(arm.applied)
-    cmd_index = []
-    for qd in applied:
-        if not np.any(qd):
-            cmd_index.append(-1)  # before the first command, or a watchdog zero
-            continue
-        match = [i for i, c in enumerate(commands) if np.allclose(c, qd, rtol=0, atol=1e-12)]
-        assert match, f"robot applied {qd}, which was never commanded"
-        cmd_index.append(match[0])
-    nonzero = [i for i in cmd_index if i >= 0]
-    assert nonzero == sorted(nonzero)
-    assert len(set(nonzero)) >= 0.95 * n, f"only {len(set(nonzero))} of {n} commands reached the robot"
-    # Positions follow the integral of the commands: each command that did not reach the robot
-    # (a loaded machine drops a few) and three cycles of lag each cost at most 0.3 rad/s for a period.
-    expected = HOME + PERIOD * np.sum(commands, axis=0)
-    missed = n - len(set(nonzero))
-    assert np.max(np.abs(arm.q - expected)) < (missed + 3) * 0.3 * PERIOD + 1e-9
+    # Every command reached the robot, in order (the watchdog's zeros aside).
+    crossed = [qdot for _, qdot in srv.received if qdot.any()]
+    assert np.allclose(crossed, commands, rtol=0, atol=1e-12)
+    # In each cycle the robot applied the newest reference it held when the cycle began: two that
+    # arrive within one cycle on a loaded machine leave the older unapplied, as on a real controller.
+    for k, qdot in enumerate(arm.applied):
+        before = [ref for t, ref in srv.received if t < srv.sent[k + 1]]
+        assert np.array_equal(qdot, before[-1] if before else np.zeros(7)), f"cycle {k}"
 
     # Every delivered feedback is the robot's own, through degrees and back; the side-channel
     # part is that of the same cycle unless its record was late (counted as side_missing).
