@@ -5,7 +5,10 @@ import pytest
 from conftest import ARM_HOME, BASE_NOMINAL
 
 from mobitasc.robots import ARM_JOINTS
-from mobitasc.solver import Damping, JointLimitQP, PlaneClearance, PreferredJointValue, WeightedPseudoInverse
+import pinocchio as pin
+
+from mobitasc.solver import Damping, JointLimitQP, Manipulability, PlaneClearance, PreferredJointValue, WeightedPseudoInverse
+from mobitasc.task.spec import TaskSpecError
 from mobitasc.task import FeatureChain, TaskController
 from mobitasc.task.presets import shelf_corner_task
 
@@ -104,6 +107,62 @@ def test_damping_bounds_qdot_at_a_singular_pose(arm_fixed):
         A = chain.update(near).A
         damped = np.linalg.norm(WeightedPseudoInverse(np.ones(7), damping=damping).solve(A, b))
         assert damped <= 1.0 / (2 * damping.max_damping) + 1e-9
+
+
+def _log_manipulability(chain, q_full, length):
+    """log det(Js Js^T) from Pinocchio's own frame Jacobian of the TCP: the reference for Manipulability."""
+    chain.update(q_full)
+    jacobian = pin.getFrameJacobian(chain.model, chain.data, chain.f2, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    scaled = jacobian[:, chain.controlled].copy()
+    scaled[3:] *= length
+    return np.linalg.slogdet(scaled @ scaled.T)[1]
+
+
+def test_manipulability_gradient_equals_finite_differences(arm_fixed):
+    chain = FeatureChain(shelf_corner_task(arm_fixed))
+    objective = Manipulability(chain, "tcp_l", gain=1.0, length=0.3, max_speed=1e9)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        q = ARM_HOME + rng.normal(scale=0.4, size=7)
+        base = BASE_NOMINAL + rng.normal(scale=[0.1, 0.1, 0.5])
+        chain.update(chain.full_configuration(q, base))
+        gradient = objective.velocity().copy()
+        assert objective.log_det == pytest.approx(_log_manipulability(chain, chain.full_configuration(q, base), 0.3), abs=1e-9)
+        step = 1e-6
+        finite = [
+            (_log_manipulability(chain, chain.full_configuration(q + step * e, base), 0.3)
+             - _log_manipulability(chain, chain.full_configuration(q - step * e, base), 0.3)) / (2 * step)
+            for e in np.eye(7)
+        ]
+        assert np.abs(gradient - finite).max() < 1e-6 * max(1.0, np.abs(finite).max())
+        # The base carries the whole arm: it changes neither the value nor the gradient.
+        chain.update(chain.full_configuration(q, BASE_NOMINAL))
+        assert np.allclose(objective.velocity(), gradient, rtol=0, atol=1e-9)
+
+
+def test_manipulability_leads_the_arm_out_of_a_singularity_keeping_the_outputs(arm_fixed):
+    controller = TaskController(shelf_corner_task(arm_fixed))
+    chain = controller.chain
+    q = np.radians([-23.0, -15.0, 83.0, 31.0, -89.0, 0.0, -49.0])  # where a campaign episode lost its can
+    chain.update(chain.full_configuration(q, BASE_NOMINAL))
+    objective = Manipulability(chain, "tcp_l", gain=0.05, max_speed=0.5)
+    controller.add_objective(objective)
+    y0, smin0 = chain.chi_f.copy(), np.linalg.svd(chain.A, compute_uv=False)[-1]
+    for _ in range(500):
+        q = q + controller.step(q, BASE_NOMINAL, np.zeros(3), dt=0.004).qdot * 0.004
+        assert np.linalg.norm(objective.qdot_0) <= 0.5 + 1e-12
+    assert np.linalg.svd(chain.A, compute_uv=False)[-1] > 2 * smin0
+    assert np.abs(chain.chi_f - y0).max() < 1e-6
+
+
+def test_manipulability_rejects_bad_parameters_and_prismatic_joints(arm_fixed, arm_on_base):
+    chain = FeatureChain(shelf_corner_task(arm_fixed))
+    with pytest.raises(TaskSpecError, match="gain: -1.0 must be finite and >= 0"):
+        Manipulability(chain, "tcp_l", gain=-1.0)
+    with pytest.raises(TaskSpecError, match=r"length: 0.0 must be > 0 \(m\)"):
+        Manipulability(chain, "tcp_l", length=0.0)
+    with pytest.raises(TaskSpecError, match="needs revolute joints"):
+        Manipulability(FeatureChain(shelf_corner_task(arm_on_base, control_base=True)), "tcp_l")
 
 
 def qp_for(robot, joints=ARM_JOINTS, weights=None):

@@ -139,6 +139,57 @@ def posture_kernel(posture, q_full, controlled, gain, qdot_0):
 
 
 @njit(cache=True)
+def manipulability_kernel(J, columns, ancestor, point, length, gradient):
+    """log det(Js Js^T) of a point's Jacobian over the joint velocity indices ``columns``, and its
+    gradient over them into ``gradient``; see solver.nullspace.Manipulability.
+
+    J is Pinocchio's joint Jacobian (world axes, at the world origin), point the frame's origin in
+    the world; Js is the point's Jacobian with the angular rows times ``length`` (m). ancestor[k, j]:
+    column k's joint supports column j's (itself included). All joints revolute: d omega_j / dq_k =
+    omega_k x omega_j and d v_j / dq_k = omega_k x v_j where k supports j, and d v_j / dq_k =
+    omega_j x v_k where j supports k. Returns -inf at a singularity (gradient left at zero).
+    """
+    n = columns.size
+    omega = np.empty((3, n))
+    v = np.empty((3, n))
+    for c in range(n):
+        col = columns[c]
+        for r in range(3):
+            omega[r, c] = J[3 + r, col]
+        # The velocity of the point, from that of the world origin: v + omega x p.
+        v[0, c] = J[0, col] + omega[1, c] * point[2] - omega[2, c] * point[1]
+        v[1, c] = J[1, col] + omega[2, c] * point[0] - omega[0, c] * point[2]
+        v[2, c] = J[2, col] + omega[0, c] * point[1] - omega[1, c] * point[0]
+    js = np.empty((6, n))
+    js[:3] = v
+    js[3:] = length * omega
+    gram = js @ js.T
+    sign, log_det = np.linalg.slogdet(gram)
+    gradient[:] = 0.0
+    if sign <= 0.0:
+        return -math.inf
+    weights = np.linalg.solve(gram, js)  # (Js Js^T)^-1 Js: d log det = 2 sum(weights * dJs)
+    for k in range(n):
+        total = 0.0
+        for j in range(n):
+            if ancestor[k, j]:
+                a, b = omega[:, k], omega[:, j]
+                w = v[:, j]
+                rot = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+                lin = (a[1] * w[2] - a[2] * w[1], a[2] * w[0] - a[0] * w[2], a[0] * w[1] - a[1] * w[0])
+            elif ancestor[j, k]:
+                a, w = omega[:, j], v[:, k]
+                rot = (0.0, 0.0, 0.0)
+                lin = (a[1] * w[2] - a[2] * w[1], a[2] * w[0] - a[0] * w[2], a[0] * w[1] - a[1] * w[0])
+            else:
+                continue
+            for r in range(3):
+                total += weights[r, j] * lin[r] + weights[3 + r, j] * length * rot[r]
+        gradient[k] = 2.0 * total
+    return log_det
+
+
+@njit(cache=True)
 def _cholesky(gram, lower):
     """Lower Cholesky factor of a symmetric matrix into ``lower``; False if not positive definite."""
     m = gram.shape[0]

@@ -71,6 +71,11 @@ class StrategyConfig:
     pick_speed: float = 0.03  # m/s of the guarded descent onto the can at the stand, [0.002, 0.1]
     posture: tuple[float, ...] = tuple(math.radians(a) for a in (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1))  # rad, the arm's preferred posture (null space), 7 joints
     posture_gain: float = 0.5  # 1/s, [0, 10]
+    # rad^2/s, [0, 10]: placing, the null space also climbs the arm's manipulability (log det),
+    # away from the singular postures the driving base pushes it towards; 0: off. At 0.05, 1000
+    # episodes (root seed 0) placed every can in 98.4 % (97.6 % off): 2 cans pulled off in the xy
+    # searches (11 off), but 7 unsafe episodes (3 off), the first can's descent touching a wall.
+    manipulability_gain: float = 0.0
     # m the lifted can's bottom clears the tallest can on the stand, [0.01, 0.3]: the joint-space
     # transport that follows can dip on its way (at 3 cm, 1 in 100 episodes hit the next can).
     lift_height: float = 0.06
@@ -109,6 +114,7 @@ class StrategyConfig:
         if len(self.posture) != 7 or not all(math.isfinite(v) and abs(v) <= 2 * math.pi for v in self.posture):
             raise ScenarioError(f"strategy.posture: {self.posture!r} must be 7 joint angles within [-2 pi, 2 pi] rad")
         _check("strategy.posture_gain", self.posture_gain, 0.0, 10.0, " 1/s")
+        _check("strategy.manipulability_gain", self.manipulability_gain, 0.0, 10.0, " rad^2/s")
         _check("strategy.lift_height", self.lift_height, 0.01, 0.3, " m")
         _check("strategy.retract_height", self.retract_height, 0.01, 0.3, " m")
         _check("strategy.state_timeout", self.state_timeout, 1.0, 300.0, " s")

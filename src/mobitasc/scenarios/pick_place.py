@@ -48,7 +48,7 @@ from mobitasc.interface import Command, Feedback
 from mobitasc.robots import ARM_JOINTS
 from mobitasc.scenarios.config import Scenario
 from mobitasc.spatial import wrap_angle
-from mobitasc.solver import PlaneClearance, PreferredPosture
+from mobitasc.solver import Manipulability, PlaneClearance, PreferredPosture
 from mobitasc.task import CycleResult, ForceConstraint, ImpedanceConstraint, PIConstraint, TaskController, TaskSpec, VelocityConstraint
 from mobitasc.task.presets import shelf_corner_task
 
@@ -147,6 +147,8 @@ class PickAndPlace:
         )
         self.place.add_objective(self.elbow)
         self.place.add_objective(PreferredPosture(self.place.chain, self.strategy.posture, self.strategy.posture_gain))
+        if self.strategy.manipulability_gain > 0:
+            self.place.add_objective(Manipulability(self.place.chain, "tcp_l", self.strategy.manipulability_gain))
         self.plate_mass = robot.link_mass("plate")  # what the F/T sensor carries
         cans = scenario.sim.scene.cans
         self.radius_max = cans.radius_range[1]

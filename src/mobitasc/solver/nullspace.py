@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from mobitasc._kernels import plane_distance_kernel, posture_kernel
+from mobitasc._kernels import manipulability_kernel, plane_distance_kernel, posture_kernel
 from mobitasc.task.chain import FeatureChain
 from mobitasc.task.spec import TaskSpecError
 
@@ -105,4 +105,51 @@ class PreferredPosture:
 
     def velocity(self) -> np.ndarray:
         posture_kernel(self.posture, self.chain.q_full, self.chain.controlled, self.gain, self.qdot_0)
+        return self.qdot_0
+
+
+class Manipulability:
+    """Steer the redundancy away from singular configurations: qdot_0 = gain grad log det(Js Js^T).
+
+    Js is the Jacobian of ``frame``'s origin (world axes) over the controlled joints, with its
+    angular rows scaled by ``length`` (m) so that turning and moving weigh alike. log det(Js Js^T)
+    is the log of Yoshikawa's manipulability squared: it falls to -inf at a singularity, where the
+    solver's joint speeds grow without bound, so its gradient pushes hardest where it matters. The
+    gradient is analytic (revolute joints), from the Jacobian the chain already computed this cycle.
+    ``gain`` in rad^2/s (the gradient is per rad); qdot_0 is capped at ``max_speed`` (rad/s, 2-norm);
+    a gain of 0 switches it off. A base that carries the whole arm changes neither value nor gradient.
+    """
+
+    def __init__(self, chain: FeatureChain, frame: str, gain: float = 0.05, length: float = 0.3, max_speed: float = 0.5):
+        robot = chain.spec.robot
+        model = chain.model
+        self.frame = robot.frame_id(frame, "frame")
+        for name, value in (("gain", gain), ("length", length), ("max_speed", max_speed)):
+            if not (math.isfinite(value) and value >= 0):
+                raise TaskSpecError(f"{name}: {value!r} must be finite and >= 0")
+        if length <= 0:
+            raise TaskSpecError(f"length: {length!r} must be > 0 (m)")
+        joint_of = {model.joints[j].idx_v: j for j in range(1, model.njoints)}
+        joints = [joint_of[int(v)] for v in chain.controlled]
+        for name, j in zip(chain.spec.controlled_joints, joints):
+            if model.joints[j].shortname() not in ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"):
+                raise TaskSpecError(f"controlled joint {name!r} is {model.joints[j].shortname()}: Manipulability needs revolute joints")
+        self._ancestor = np.array([[jk in model.supports[jj] for jj in joints] for jk in joints])
+        self.chain = chain
+        self.gain, self.length, self.max_speed = float(gain), float(length), float(max_speed)
+        self.log_det = -math.inf  # at the last call with a gain above 0
+        self.qdot_0 = np.zeros(len(chain.controlled))
+        self._columns = np.asarray(chain.controlled, dtype=np.int64)
+
+    def velocity(self) -> np.ndarray:
+        if self.gain == 0.0:  # switched off: skip the kernel
+            self.qdot_0[:] = 0.0
+            return self.qdot_0
+        chain = self.chain
+        point = pin.updateFramePlacement(chain.model, chain.data, self.frame).translation
+        self.log_det = manipulability_kernel(chain.data.J, self._columns, self._ancestor, point, self.length, self.qdot_0)
+        self.qdot_0 *= self.gain
+        speed = math.sqrt(float(self.qdot_0 @ self.qdot_0))
+        if speed > self.max_speed:
+            self.qdot_0 *= self.max_speed / speed
         return self.qdot_0
