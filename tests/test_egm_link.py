@@ -37,6 +37,17 @@ def _commands(n: int) -> list[np.ndarray]:
     return list(0.3 * np.sin(0.05 * k + np.arange(7)[None, :]))
 
 
+def _held_references(received, sent, cycles: int) -> np.ndarray:
+    """The speed reference the robot held at the start of each of its first ``cycles`` cycles,
+    from its own record: (time, qdot) received and {seqno: time} sent (cycle k ends with seqno k + 1)."""
+    held = np.zeros((cycles, len(HOME)))
+    for k in range(cycles):
+        before = [qdot for t, qdot in received if t < sent[k + 1]]
+        if before:
+            held[k] = before[-1]
+    return held
+
+
 class ServerThread:
     """An EgmRobotServer around a KinematicArm in a background thread, recording what it saw."""
 
@@ -129,9 +140,7 @@ def test_loopback_session_follows_commands():
     assert np.allclose(crossed, commands, rtol=0, atol=1e-12)
     # In each cycle the robot applied the newest reference it held when the cycle began: two that
     # arrive within one cycle on a loaded machine leave the older unapplied, as on a real controller.
-    for k, qdot in enumerate(arm.applied):
-        before = [ref for t, ref in srv.received if t < srv.sent[k + 1]]
-        assert np.array_equal(qdot, before[-1] if before else np.zeros(7)), f"cycle {k}"
+    assert np.array_equal(arm.applied, _held_references(srv.received, srv.sent, len(arm.applied)))
 
     # Every delivered feedback is the robot's own, through degrees and back; the side-channel
     # part is that of the same cycle unless its record was late (counted as side_missing).
@@ -406,11 +415,7 @@ def test_two_processes_over_loopback(two_process_session):
     # The robot applies in each cycle the newest reference it held when the cycle began (a late one
     # holds the last, as a real controller does), so its position is that sum; the scheduler decides
     # how many cycles each command was held, not the link.
-    cycles = round(feedback.time / PERIOD)
-    held = np.zeros((cycles, len(HOME)))
-    for k in range(cycles):
-        before = [qdot for t, qdot in s["received"] if t < s["sent"][k + 1]]
-        held[k] = before[-1] if before else 0.0
+    held = _held_references(s["received"], s["sent"], round(feedback.time / PERIOD))
     assert np.max(np.abs(feedback.q - (HOME + PERIOD * held.sum(axis=0)))) < 1e-12
     # start() hands over every reading queued before it, from the robot's first cycle (t = 0) on.
     cycles = round(feedback.time / PERIOD) + 1

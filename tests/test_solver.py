@@ -1,15 +1,14 @@
 """Solvers against closed-form (KKT) and brute-force references."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from conftest import ARM_HOME, BASE_NOMINAL
 
 from mobitasc.robots import ARM_JOINTS
-import pinocchio as pin
-
 from mobitasc.solver import Damping, JointLimitQP, Manipulability, PlaneClearance, PreferredJointValue, WeightedPseudoInverse
-from mobitasc.task.spec import TaskSpecError
 from mobitasc.task import FeatureChain, TaskController
+from mobitasc.task.spec import TaskSpecError
 from mobitasc.task.presets import shelf_corner_task
 
 

@@ -139,6 +139,12 @@ def posture_kernel(posture, q_full, controlled, gain, qdot_0):
 
 
 @njit(cache=True)
+def _cross(a, b):
+    """a x b of two 3-vectors, as a tuple."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True)
 def manipulability_kernel(J, columns, ancestor, point, length, gradient):
     """log det(Js Js^T) of a point's Jacobian over the joint velocity indices ``columns``, and its
     gradient over them into ``gradient``; see solver.nullspace.Manipulability.
@@ -173,14 +179,9 @@ def manipulability_kernel(J, columns, ancestor, point, length, gradient):
         total = 0.0
         for j in range(n):
             if ancestor[k, j]:
-                a, b = omega[:, k], omega[:, j]
-                w = v[:, j]
-                rot = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-                lin = (a[1] * w[2] - a[2] * w[1], a[2] * w[0] - a[0] * w[2], a[0] * w[1] - a[1] * w[0])
+                rot, lin = _cross(omega[:, k], omega[:, j]), _cross(omega[:, k], v[:, j])
             elif ancestor[j, k]:
-                a, w = omega[:, j], v[:, k]
-                rot = (0.0, 0.0, 0.0)
-                lin = (a[1] * w[2] - a[2] * w[1], a[2] * w[0] - a[0] * w[2], a[0] * w[1] - a[1] * w[0])
+                rot, lin = (0.0, 0.0, 0.0), _cross(omega[:, j], v[:, k])
             else:
                 continue
             for r in range(3):

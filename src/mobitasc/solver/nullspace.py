@@ -116,18 +116,18 @@ class Manipulability:
     is the log of Yoshikawa's manipulability squared: it falls to -inf at a singularity, where the
     solver's joint speeds grow without bound, so its gradient pushes hardest where it matters. The
     gradient is analytic (revolute joints), from the Jacobian the chain already computed this cycle.
-    ``gain`` in rad^2/s (the gradient is per rad); qdot_0 is capped at ``max_speed`` (rad/s, 2-norm);
-    a gain of 0 switches it off. A base that carries the whole arm changes neither value nor gradient.
+    ``gain`` in rad^2/s (the gradient is per rad); qdot_0 is capped at ``max_speed`` (rad/s, 2-norm).
+    A base that carries the whole arm changes neither value nor gradient.
     """
 
     def __init__(self, chain: FeatureChain, frame: str, gain: float = 0.05, length: float = 0.3, max_speed: float = 0.5):
         robot = chain.spec.robot
         model = chain.model
         self.frame = robot.frame_id(frame, "frame")
-        for name, value in (("gain", gain), ("length", length), ("max_speed", max_speed)):
+        for name, value in (("gain", gain), ("max_speed", max_speed)):
             if not (math.isfinite(value) and value >= 0):
                 raise TaskSpecError(f"{name}: {value!r} must be finite and >= 0")
-        if length <= 0:
+        if not (math.isfinite(length) and length > 0):
             raise TaskSpecError(f"length: {length!r} must be > 0 (m)")
         joint_of = {model.joints[j].idx_v: j for j in range(1, model.njoints)}
         joints = [joint_of[int(v)] for v in chain.controlled]
@@ -137,14 +137,11 @@ class Manipulability:
         self._ancestor = np.array([[jk in model.supports[jj] for jj in joints] for jk in joints])
         self.chain = chain
         self.gain, self.length, self.max_speed = float(gain), float(length), float(max_speed)
-        self.log_det = -math.inf  # at the last call with a gain above 0
+        self.log_det = -math.inf  # at the last call
         self.qdot_0 = np.zeros(len(chain.controlled))
         self._columns = np.asarray(chain.controlled, dtype=np.int64)
 
     def velocity(self) -> np.ndarray:
-        if self.gain == 0.0:  # switched off: skip the kernel
-            self.qdot_0[:] = 0.0
-            return self.qdot_0
         chain = self.chain
         point = pin.updateFramePlacement(chain.model, chain.data, self.frame).translation
         self.log_det = manipulability_kernel(chain.data.J, self._columns, self._ancestor, point, self.length, self.qdot_0)
