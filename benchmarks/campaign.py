@@ -1,7 +1,7 @@
 """Campaign throughput: episodes per minute with 1 and 2 local workers and with Ray.
 
 Each configuration runs the same campaign (same root seed, so the same episodes) into a fresh
-folder through :func:`mobitasc.scenarios.campaign.run_campaign`, and its rate is
+folder through :func:`mobitasc.experiments.campaign.run_campaign`, and its rate is
 ``episodes / wall time`` as a user sees it: the pool's (or the local Ray's) start-up is included,
 which weighs less the more episodes are run. The episode is the real pick-and-place episode on a
 short scenario (one can) unless told otherwise. Prints one line per configuration and, as its last
@@ -20,8 +20,8 @@ import pathlib
 import sys
 import tempfile
 
-from mobitasc.scenarios.campaign import DEFAULT_EPISODE, resolve_episode, run_campaign
-from mobitasc.scenarios.config import load_scenario
+from mobitasc.experiments.campaign import DEFAULT_EPISODE, resolve_episode, run_campaign
+from mobitasc.experiments.scenario import load_scenario
 
 
 def main() -> int:

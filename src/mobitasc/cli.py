@@ -12,11 +12,11 @@ import sys
 
 # command -> ("module:function", one-line help). The function takes the remaining argv.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("mobitasc.scenarios.episode:main", "run the pick-and-place scenario in simulation and write its results"),
-    "demo": ("mobitasc.scenarios.kinematic_demo:main", "kinematic demo: the arm holds the TCP over the moving plate"),
+    "run": ("mobitasc.experiments.episode:main", "run the pick-and-place scenario in simulation and write its results"),
+    "demo": ("mobitasc.experiments.demo:main", "kinematic demo: the arm holds the TCP over the moving plate"),
     "estimate": ("mobitasc.estimation.cli:main", "estimate the base pose from a recorded sensor log"),
-    "experiment": ("mobitasc.scenarios.estimation_experiment:main", "run an experiment (estimation: the paper's Fig. 6)"),
-    "campaign": ("mobitasc.scenarios.campaign:main", "run many randomized episodes and summarize them"),
+    "experiment": ("mobitasc.experiments.estimation:main", "run an experiment (estimation: the paper's Fig. 6)"),
+    "campaign": ("mobitasc.experiments.campaign:main", "run many randomized episodes and summarize them"),
 }
 
 

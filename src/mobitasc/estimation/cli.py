@@ -1,6 +1,6 @@
 """``mobitasc estimate LOG.csv --method METHOD --out EST.csv [--config FILE]``.
 
-Runs the base-pose estimator over a recorded sensor log (see :mod:`mobitasc.estimation.logfile`)
+Runs the base-pose estimator over a recorded sensor log (see :mod:`mobitasc.io.logs.sensor_log`)
 and writes one estimate per IMU sample: the estimate a controller would have had when that sample
 arrived. Rejected measurements are summarized on stderr.
 """
@@ -16,7 +16,7 @@ import tyro
 
 from mobitasc.estimation.config import ConfigError, EstimatorConfig
 from mobitasc.estimation.filter import EstimatorStats, estimate_log
-from mobitasc.estimation.logfile import LogFormatError, read_log, write_estimates
+from mobitasc.io.logs.sensor_log import LogFormatError, read_log, write_estimates
 
 
 @dataclasses.dataclass

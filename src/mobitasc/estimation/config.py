@@ -18,9 +18,10 @@ import math
 import pathlib
 
 import yaml
+from mobitasc.errors import EstimatorError
 
 
-class ConfigError(ValueError):
+class ConfigError(EstimatorError):
     """A configuration key is unknown or its value is outside its allowed range."""
 
 

@@ -19,6 +19,8 @@ import dataclasses
 import importlib.resources
 import xml.etree.ElementTree as ET
 
+from mobitasc.errors import RobotModelError
+
 ARRANGEMENTS = ("arm_fixed", "arm_on_base")
 ARM_JOINTS = ("joint_1_l", "joint_2_l", "joint_7_l", "joint_3_l", "joint_4_l", "joint_5_l", "joint_6_l")
 BASE_JOINTS = ("base_x", "base_y", "base_yaw")
@@ -37,7 +39,7 @@ class Mount:
 def part_urdf(name: str) -> str:
     """The text of one shipped part URDF."""
     if name not in PARTS:
-        raise ValueError(f"unknown robot part {name!r}; allowed: {', '.join(PARTS)}")
+        raise RobotModelError(f"unknown robot part {name!r}; allowed: {', '.join(PARTS)}")
     return importlib.resources.files("mobitasc.robots").joinpath("urdf", f"{name}.urdf").read_text()
 
 
@@ -66,7 +68,7 @@ def arrangement_mounts(arrangement: str) -> dict[str, Mount]:
             # The same place relative to the arm as the shelf of arm_fixed at the base's nominal pose.
             "plate_shelf": Mount("world", (0.42, 0.22, top)),
         }
-    raise ValueError(f"unknown arrangement {arrangement!r}; allowed: {', '.join(ARRANGEMENTS)}")
+    raise RobotModelError(f"unknown arrangement {arrangement!r}; allowed: {', '.join(ARRANGEMENTS)}")
 
 
 def assemble_urdf(mounts: dict[str, Mount], name: str = "mobitasc_robot") -> str:

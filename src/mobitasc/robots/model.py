@@ -8,6 +8,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pinocchio as pin
 
+from mobitasc.errors import RobotModelError
 from mobitasc.robots.assembly import arrangement_urdf
 
 
@@ -19,7 +20,7 @@ class Robot:
 
     def __init__(self, model: pin.Model, urdf: str, name: str):
         if model.nq != model.nv:
-            raise ValueError(
+            raise RobotModelError(
                 f"robot {name!r}: every joint must be 1-DOF (revolute or prismatic); got nq={model.nq}, nv={model.nv}"
             )
         self.model = model
@@ -38,7 +39,7 @@ class Robot:
     def joint_index(self, name: str) -> int:
         """Index of a joint in ``q``."""
         if not self.model.existJointName(name):
-            raise ValueError(f"unknown joint {name!r} in robot {self.name!r}; joints: {', '.join(self.joint_names)}")
+            raise RobotModelError(f"unknown joint {name!r} in robot {self.name!r}; joints: {', '.join(self.joint_names)}")
         return self.model.joints[self.model.getJointId(name)].idx_q
 
     def joint_indices(self, names) -> np.ndarray:
@@ -47,7 +48,7 @@ class Robot:
     def frame_id(self, name: str, field: str = "frame") -> int:
         """Pinocchio frame id; an unknown name raises an error naming ``field``."""
         if not self.model.existFrame(name):
-            raise ValueError(f"{field}: unknown frame {name!r} in robot {self.name!r}")
+            raise RobotModelError(f"{field}: unknown frame {name!r} in robot {self.name!r}")
         return self.model.getFrameId(name)
 
     def frame_pose(self, q: np.ndarray, name: str) -> pin.SE3:
@@ -71,7 +72,7 @@ class Robot:
             if link.get("name") == name:
                 mass = link.find("inertial/mass")
                 return 0.0 if mass is None else float(mass.get("value"))
-        raise ValueError(f"unknown link {name!r} in robot {self.name!r}")
+        raise RobotModelError(f"unknown link {name!r} in robot {self.name!r}")
 
     def neutral(self) -> np.ndarray:
         return np.zeros(self.nq)

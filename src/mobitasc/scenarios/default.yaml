@@ -1,6 +1,6 @@
 # The default scenario: three cans, the base on a seeded random smooth path (varying velocity),
 # the roof camera at 3 Hz with a 200 ms delay. Every key is documented in
-# mobitasc/scenarios/config.py (strategy, top level), mobitasc/sim (sim) and
+# mobitasc/experiments/scenario.py (strategy, top level), mobitasc/sim (sim) and
 # mobitasc/estimation/config.py (estimator). Override any of them with --set key.path=value.
 seed: 0
 estimator_method: replay

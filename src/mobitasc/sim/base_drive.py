@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 
+from mobitasc.errors import SimConfigError
 from mobitasc.sim.paths import BasePath
 from mobitasc.sim.validate import check_interval, check_positive, check_range
 
@@ -55,7 +56,7 @@ class BaseDriveConfig:
         check_range("base.time_constant", self.time_constant, 0.001, 2.0)
         check_positive("base.wheel_radius", self.wheel_radius, 0.5)
         if len(self.wheel_positions) < 2:
-            raise ValueError(
+            raise SimConfigError(
                 f"base.wheel_positions: need at least 2 wheels, got {len(self.wheel_positions)}"
             )
         for i, (x, y) in enumerate(self.wheel_positions):
@@ -65,7 +66,7 @@ class BaseDriveConfig:
             np.linalg.matrix_rank(wheel_matrix(np.array(self.wheel_positions, float)))
             < 3
         ):
-            raise ValueError(
+            raise SimConfigError(
                 "base.wheel_positions: the wheels must not all coincide (the twist is not observable)"
             )
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import pathlib
 
+from mobitasc.errors import SimConfigError
 from mobitasc.interface import Measurement
 
 LOG_COLUMNS = ("sensor", "t_capture", "t_arrival", "a", "b", "c")
@@ -57,7 +58,7 @@ def export_episode(
 ) -> tuple[pathlib.Path, pathlib.Path]:
     """Write a recording world's LOG.csv and TRUTH.csv into ``directory``; returns both paths."""
     if not world.config.record:
-        raise ValueError(
+        raise SimConfigError(
             "record: the world was created with record=False and kept no log to export"
         )
     directory = pathlib.Path(directory)

@@ -23,8 +23,8 @@ injector draws from its own random stream, so a fault leaves every other draw of
 as it was: an episode with a fault and the same seed without it differ only by the fault.
 
 Link faults act on the EGM link only (a run with ``--link egm``), where its datagrams travel: the
-robot side's server (:class:`~mobitasc.io.egm_server.EgmRobotServer`, in the robot's process)
-loses them through a :class:`LinkFaultInjector`, on the robot's clock. :class:`FaultInjector`
+robot side's server (:class:`~mobitasc.io.egm.server.EgmRobotServer`, in the robot's process)
+loses them through a :class:`~mobitasc.io.egm.faults.LinkFaultInjector`, on the robot's clock. :class:`FaultInjector`
 leaves them alone but for noting the contact that a ``contact`` trigger waits for. Each has a
 ``direction``: ``both``, ``to_robot`` (the controller's ``EgmSensor`` and side commands) or
 ``to_controller`` (the robot's ``EgmRobot`` and side records).
@@ -46,6 +46,7 @@ import typing
 
 import numpy as np
 
+from mobitasc.errors import SimConfigError
 from mobitasc.interface import SENSORS, Measurement
 
 TRIGGERS = ("time", "contact")
@@ -54,7 +55,7 @@ MAX_TIME = 3600.0  # s: a start or duration up to the longest episode a scenario
 
 def _number(field: str, value, low: float, high: float) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and low <= value <= high):
-        raise ValueError(f"{field}: {value!r} is outside the allowed range [{low}, {high}]")
+        raise SimConfigError(f"{field}: {value!r} is outside the allowed range [{low}, {high}]")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,9 +74,9 @@ class FaultConfig:
     def __post_init__(self):
         name = f"faults.{self.KIND}"
         if not isinstance(self.enabled, bool):
-            raise ValueError(f"{name}.enabled: expected true or false, got {self.enabled!r}")
+            raise SimConfigError(f"{name}.enabled: expected true or false, got {self.enabled!r}")
         if self.trigger not in TRIGGERS:
-            raise ValueError(f"{name}.trigger: {self.trigger!r} is not one of {', '.join(TRIGGERS)}")
+            raise SimConfigError(f"{name}.trigger: {self.trigger!r} is not one of {', '.join(TRIGGERS)}")
         _number(f"{name}.start", self.start, 0.0, MAX_TIME)
         _number(f"{name}.duration", self.duration, 0.0, MAX_TIME)
         _number(f"{name}.magnitude", self.magnitude, *self.MAGNITUDE)
@@ -146,7 +147,7 @@ class NonFinite(FaultConfig):
         super().__post_init__()
         unknown = [s for s in self.sensors if s not in SENSORS]
         if unknown or not self.sensors:
-            raise ValueError(f"faults.{self.KIND}.sensors: {list(self.sensors)!r} must name some of {', '.join(SENSORS)}")
+            raise SimConfigError(f"faults.{self.KIND}.sensors: {list(self.sensors)!r} must name some of {', '.join(SENSORS)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,7 +183,7 @@ class ContactPush(FaultConfig):
         super().__post_init__()
         norm = math.sqrt(sum(v * v for v in self.direction)) if all(math.isfinite(v) for v in self.direction) else 0.0
         if len(self.direction) != 3 or norm == 0.0:
-            raise ValueError(f"faults.{self.KIND}.direction: {self.direction!r} must be a finite non-zero 3-vector")
+            raise SimConfigError(f"faults.{self.KIND}.direction: {self.direction!r} must be a finite non-zero 3-vector")
 
 
 LINK_DIRECTIONS = ("both", "to_robot", "to_controller")
@@ -190,14 +191,14 @@ LINK_DIRECTIONS = ("both", "to_robot", "to_controller")
 
 @dataclasses.dataclass(frozen=True)
 class LinkFault(FaultConfig):
-    """A fault of the EGM link, in one direction or both (see :class:`LinkFaultInjector`)."""
+    """A fault of the EGM link, in one direction or both (see :class:`~mobitasc.io.egm.faults.LinkFaultInjector`)."""
 
     direction: str = "both"
 
     def __post_init__(self):
         super().__post_init__()
         if self.direction not in LINK_DIRECTIONS:
-            raise ValueError(f"faults.{self.KIND}.direction: {self.direction!r} is not one of {', '.join(LINK_DIRECTIONS)}")
+            raise SimConfigError(f"faults.{self.KIND}.direction: {self.direction!r} is not one of {', '.join(LINK_DIRECTIONS)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -247,7 +248,7 @@ class FaultsConfig:
     def only(self, kind: str) -> FaultsConfig:
         """These settings with ``kind`` switched on and every other kind off."""
         if kind not in FAULT_KINDS:
-            raise ValueError(f"faults: {kind!r} is not one of {', '.join(FAULT_KINDS)}")
+            raise SimConfigError(f"faults: {kind!r} is not one of {', '.join(FAULT_KINDS)}")
         return FaultsConfig(**{
             f.name: dataclasses.replace(getattr(self, f.name), enabled=f.name == kind) for f in dataclasses.fields(self)
         })
@@ -351,36 +352,3 @@ class FaultInjector:
             self.counts[fault.KIND] += 1  # control periods pushed
         else:
             d.xfrc_applied[body, :3] = 0.0
-
-
-class LinkFaultInjector:
-    """Loses the datagrams that the enabled link faults lose; used by the robot side's server.
-
-    Picklable until :meth:`reset` (it travels to the robot's process). Each direction draws from its
-    own stream after the world's and the :class:`FaultInjector`'s (spawn key 7), one draw per
-    datagram: what the robot sends is lost alike in every run of a seed (one ``EgmRobot`` a cycle,
-    its side records fixed by the simulation); what it receives, as far as UDP timing repeats.
-    """
-
-    def __init__(self, config: FaultsConfig, seed: int):
-        self.active = [getattr(config, kind) for kind in config.link()]
-        self._seed = np.random.SeedSequence(seed, spawn_key=(7,))
-        self.counts: dict[str, int] = {}
-
-    def reset(self) -> None:
-        self._rng = dict(zip(("to_robot", "to_controller"), (np.random.default_rng(s) for s in self._seed.spawn(2))))
-        self.counts = {fault.KIND: 0 for fault in self.active}
-
-    def lose(self, direction: str, channel: str, t: float, contact_time: float | None) -> str | None:
-        """The kind that loses a datagram going ``direction`` on ``channel`` ("egm" or "side") at
-        robot time ``t``, or None when it goes through."""
-        for fault in self.active:
-            if fault.direction not in ("both", direction) or (channel == "side" and fault.KIND != "egm_outage"):
-                continue
-            origin = 0.0 if fault.trigger == "time" else contact_time
-            if origin is None or not origin + fault.start <= t < origin + fault.start + fault.duration:
-                continue
-            if self._rng[direction].random() < fault.magnitude:
-                self.counts[fault.KIND] += 1
-                return fault.KIND
-        return None

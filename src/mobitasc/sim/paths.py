@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from mobitasc.errors import SimConfigError
 from mobitasc.sim._kernels import random_path_kernel, warp_kernel
 from mobitasc.sim.validate import check_positive, check_range
 
@@ -96,12 +97,12 @@ class FigureEight(BasePath):
             self, config.start_time + config.ramp_time + config.period
         )
         if speed > config.speed_limit:
-            raise ValueError(
+            raise SimConfigError(
                 f"figure_eight.period: {config.period} s gives {speed:.3f} m/s, above speed_limit "
                 f"{config.speed_limit} m/s; lengthen the period or shrink the amplitude"
             )
         if accel > config.accel_limit:
-            raise ValueError(
+            raise SimConfigError(
                 f"figure_eight.period: {config.period} s gives {accel:.3f} m/s^2, above accel_limit "
                 f"{config.accel_limit} m/s^2; lengthen the period or shrink the amplitude"
             )
@@ -317,7 +318,7 @@ class ShuttleConfig:
         check_range("shuttle.start_time", self.start_time, 0.0, 3600.0)
         turn = _TURN_OVERSHOOT * self.speed**2 / self.accel
         if self.length <= 2 * turn:
-            raise ValueError(
+            raise SimConfigError(
                 f"shuttle.length: {self.length} m leaves no cruise: the turnarounds at {self.speed} m/s and "
                 f"{self.accel} m/s^2 take {2 * turn:.3f} m; lengthen it, slow down or raise accel"
             )

@@ -24,6 +24,7 @@ import xml.etree.ElementTree as ET
 import mujoco
 import numpy as np
 
+from mobitasc.errors import SimConfigError
 from mobitasc.robots import ARM_JOINTS, BASE_JOINTS, Robot
 from mobitasc.sim.validate import check_interval, check_positive, check_range
 
@@ -204,7 +205,7 @@ def _add_urdf_geometry(body, link, bits) -> None:
             geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
             geom.size = [float(shape.get("radius")), 0.0, 0.0]
         else:
-            raise ValueError(
+            raise SimConfigError(
                 f"link {link.get('name')!r}: collision geometry {shape.tag!r} is not supported"
             )
         geom.contype, geom.conaffinity = bits
@@ -320,7 +321,7 @@ def build_scene(
                     config.base_armature if is_base else config.arm_armature
                 )
             elif kind != "fixed":
-                raise ValueError(
+                raise SimConfigError(
                     f"joint {joint.get('name')!r}: type {kind!r} is not supported"
                 )
             in_arm = child in arm_links

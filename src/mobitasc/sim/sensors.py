@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from mobitasc.errors import SimConfigError
 from mobitasc.interface import Measurement
 from mobitasc.sim._kernels import encoder_kernel, ft_kernel, imu_kernel, imu_true_kernel
 from mobitasc.sim.base_drive import WheelKinematics
@@ -106,7 +107,7 @@ class CameraConfig:
         check_range("camera.position_bias", self.position_bias, 0.0, 0.1)
         check_range("camera.yaw_bias", self.yaw_bias, 0.0, 0.1)
         if self.period_jitter >= 0.5 / self.rate:
-            raise ValueError(
+            raise SimConfigError(
                 f"camera.period_jitter: {self.period_jitter} must stay below half the frame period, {0.5 / self.rate}"
             )
 

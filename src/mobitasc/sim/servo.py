@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 
+from mobitasc.errors import SimConfigError
 from mobitasc.sim._kernels import servo_kernel
 from mobitasc.sim.validate import check_positive, check_range
 
@@ -38,7 +39,7 @@ class ServoConfig:
         check_positive("servo.velocity_scale", self.velocity_scale, 1.0)
         check_range("servo.delay_cycles", self.delay_cycles, 0, 25)
         if int(self.delay_cycles) != self.delay_cycles:
-            raise ValueError(
+            raise SimConfigError(
                 f"servo.delay_cycles: {self.delay_cycles!r} must be an integer in [0, 25]"
             )
         check_range("servo.limit_margin", self.limit_margin, 0.0, 0.2)
@@ -94,7 +95,7 @@ class JointServo:
         """Take the reference for the coming period; returns how many entries were not finite (used as 0)."""
         ref = np.array(qdot_ref, dtype=float)
         if ref.shape != (self.n,):
-            raise ValueError(
+            raise SimConfigError(
                 f"qdot: expected {self.n} joint velocities, got shape {ref.shape}"
             )
         # One kernel call: numpy's dispatch on 7-vectors cost several times the arithmetic.

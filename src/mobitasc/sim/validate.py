@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from mobitasc.errors import SimConfigError
+
 
 def check_range(
     field: str, value: float, low: float = -math.inf, high: float = math.inf
@@ -16,7 +18,7 @@ def check_range(
     ):
         raise TypeError(f"{field}: expected a number in [{low}, {high}], got {value!r}")
     if math.isnan(value) or not low <= value <= high:
-        raise ValueError(
+        raise SimConfigError(
             f"{field}: {value!r} is outside the allowed range [{low}, {high}]"
         )
 
@@ -25,7 +27,7 @@ def check_positive(field: str, value: float, high: float = math.inf) -> None:
     """Raise ValueError unless ``0 < value <= high``."""
     check_range(field, value, 0.0, high)
     if value == 0.0:
-        raise ValueError(f"{field}: {value!r} is outside the allowed range (0, {high}]")
+        raise SimConfigError(f"{field}: {value!r} is outside the allowed range (0, {high}]")
 
 
 def check_interval(
@@ -33,7 +35,7 @@ def check_interval(
 ) -> None:
     """Raise ValueError unless ``interval`` is a pair ``(a, b)`` with ``low <= a <= b <= high``."""
     if len(interval) != 2:
-        raise ValueError(
+        raise SimConfigError(
             f"{field}: expected a pair (min, max) within [{low}, {high}], got {interval!r}"
         )
     check_range(f"{field}[0]", interval[0], low, high)

@@ -32,6 +32,7 @@ import sys
 import mujoco
 import numpy as np
 
+from mobitasc.errors import SimConfigError
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
 from mobitasc.robots import ARM_JOINTS, ARRANGEMENTS, load_arrangement
 from mobitasc.sim._kernels import (
@@ -145,23 +146,23 @@ class SimConfig:
 
     def __post_init__(self):
         if self.arrangement not in ARRANGEMENTS:
-            raise ValueError(
+            raise SimConfigError(
                 f"arrangement: {self.arrangement!r} is not one of {', '.join(ARRANGEMENTS)}"
             )
         if self.path not in PATHS:
-            raise ValueError(f"path: {self.path!r} is not one of {', '.join(PATHS)}")
+            raise SimConfigError(f"path: {self.path!r} is not one of {', '.join(PATHS)}")
         check_range("control_period", self.control_period, 0.001, 0.1)
         ratio = self.control_period / self.scene.timestep
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
-            raise ValueError(
+            raise SimConfigError(
                 f"control_period: {self.control_period} must be a whole multiple of scene.timestep {self.scene.timestep}"
             )
         if len(self.arm_home) != len(ARM_JOINTS):
-            raise ValueError(
+            raise SimConfigError(
                 f"arm_home: expected {len(ARM_JOINTS)} joint angles, got {len(self.arm_home)}"
             )
         if len(self.initial_base_pose) != 3:
-            raise ValueError(
+            raise SimConfigError(
                 f"initial_base_pose: expected (x, y, psi), got {self.initial_base_pose!r}"
             )
         for i, v in enumerate(self.initial_base_pose):

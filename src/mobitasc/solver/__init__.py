@@ -1,7 +1,6 @@
 """Velocity-level solvers for A qdot = b: weighted pseudoinverse (damped) and a QP with joint limits."""
 
-from mobitasc.solver.nullspace import Manipulability, PlaneClearance, PreferredJointValue, PreferredPosture
 from mobitasc.solver.qp import JointLimitQP
 from mobitasc.solver.wpinv import Damping, WeightedPseudoInverse
 
-__all__ = ["Damping", "JointLimitQP", "Manipulability", "PlaneClearance", "PreferredJointValue", "PreferredPosture", "WeightedPseudoInverse"]
+__all__ = ["Damping", "JointLimitQP", "WeightedPseudoInverse"]

@@ -72,7 +72,7 @@ class TaskController:
         self._no_motion = np.zeros(len(spec.uncertain_joints))
 
     def add_objective(self, objective) -> None:
-        """Add a null-space objective (see :mod:`mobitasc.solver.nullspace`) built on ``self.chain``."""
+        """Add a null-space objective (see :mod:`mobitasc.task.objectives`) built on ``self.chain``."""
         if getattr(objective, "chain", None) is not self.chain:
             raise TaskSpecError("objective: must be built on this controller's chain (controller.chain)")
         self.objectives.append(objective)

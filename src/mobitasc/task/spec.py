@@ -19,14 +19,13 @@ import dataclasses
 
 import numpy as np
 
+from mobitasc.errors import TaskSpecError
 from mobitasc.robots import Robot
 
 FEATURE_NAMES = ("x", "y", "z", "phi", "theta", "psi")
 ROTATIONAL = frozenset(("phi", "theta", "psi"))
 
 
-class TaskSpecError(ValueError):
-    """A task specification that cannot work; the message names the field."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,480 @@
+"""One pick-and-place episode: the strategy against a robot, its log, metrics and figures; the command.
+
+The loop is the same for every robot: feedback -> :class:`~mobitasc.strategy.pick_place.PickAndPlace`
+-> command. In the simulated world the truth (true forces, the base's true pose, the cans) is read
+only for the log and the metrics, never by the strategy: :class:`TruthRecorder` wraps the simulated
+robot and keeps it. The robot runs in this process (``link="inproc"``, as fast as it computes) or,
+with ``link="egm"``, in a spawned process behind the EGM link in real time (4 ms cycles over
+loopback UDP, :mod:`mobitasc.io.egm.process`), which returns its truth when the session ends. Both
+go through the one loop and are judged alike. Link faults (``faults.egm_*``) need the EGM link:
+an episode that has one enabled runs over it unless told otherwise.
+
+A run with an output directory also logs what the controller saw and estimated as ROS 2 topics in
+an MCAP bag (``rosbag/``, :class:`RunLog`).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime
+import functools
+import json
+import logging
+import math
+import pathlib
+import shutil
+import sys
+import time
+import typing
+
+import numpy as np
+import pinocchio as pin
+import tyro
+from numba import njit
+
+from mobitasc.estimation.model import OMEGA, PSI
+from mobitasc.interface import Command, Feedback, RobotInterface
+from mobitasc.io.egm.process import EgmRobotProcess
+from mobitasc.io.logs.bag import McapLogWriter
+from mobitasc.robots import ARM_JOINTS, BASE_JOINTS, load_arrangement
+from mobitasc.experiments.scenario import Scenario, ScenarioError, load_scenario, save_scenario
+from mobitasc.strategy.pick_place import ESTIMATOR_PERIOD, PAPER_STATE, Phase, PickAndPlace
+from mobitasc.sim import SimRobot
+from mobitasc.io.egm.faults import LinkFaultInjector
+from mobitasc.sim.world import Truth
+
+log = logging.getLogger(__name__)
+
+LOG_COLUMNS = (
+    "t", "paper_state", "phase", "can", "fx", "fy", "fz", "true_fx", "true_fy", "true_fz",
+    "yd_x", "yd_y", "yd_z", "base_x", "base_y", "base_yaw", "base_vx", "base_vy", "est_vx", "est_vy",
+    "tcp_x", "tcp_y", "tcp_z",
+)
+# What the controller decided each cycle, and what the simulator's truth was then (LOG_COLUMNS
+# holds both, joined by the control cycle).
+CONTROL_COLUMNS = ("t", "paper_state", "phase", "can", "fx", "fy", "fz", "yd_x", "yd_y", "yd_z", "est_vx", "est_vy")
+TRUTH_COLUMNS = ("t", "true_fx", "true_fy", "true_fz", "base_x", "base_y", "base_yaw", "base_vx", "base_vy",
+                 "tcp_x", "tcp_y", "tcp_z")
+LINKS = ("inproc", "egm")
+ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its end
+BAG = "rosbag"  # the MCAP log's directory in the output directory
+EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
+# Feedback silent for three cycles (two lost in a row and some jitter pass): the robot is stopped.
+FEEDBACK_WATCHDOG_CYCLES = 3.25
+# s simulated after the last state, before the cans are judged: the last can was released and
+# the cup retracted from it (lift_time) before that state began.
+SETTLE_TIME = 0.5
+TOUCH_TOLERANCE = 0.002  # m: a can touches a wall or its neighbour within this gap
+UPRIGHT_TOLERANCE = math.radians(5.0)
+
+
+_NO_VELOCITY = np.zeros(3)  # the place's yd_dot columns while the pick is active
+
+
+@njit(cache=True)
+def _control_row(row, t, paper_state, phase, can, contact_force, yd_dot, chi_u_dot):
+    """One CONTROL_COLUMNS row in one call (as numpy slice assignments it cost ~2 us a cycle)."""
+    row[0], row[1], row[2], row[3] = t, paper_state, phase, can
+    for i in range(3):
+        row[4 + i] = contact_force[i]
+        row[7 + i] = yd_dot[i]
+    row[10], row[11] = chi_u_dot[0], chi_u_dot[1]
+
+
+def _in_frame(pose: np.ndarray, point: np.ndarray) -> np.ndarray:
+    return pose[:3, :3].T @ (point - pose[:3, 3])
+
+
+def judge_cans(truth, machine: PickAndPlace, plate_inner: float) -> list[dict]:
+    """Per can: placed (upright, inside, touching the wall or the previous can), error to the ideal place."""
+    corner = truth.plate_corner
+    results, ideal_y = [], 0.0
+    for order, record in enumerate(machine.cans):
+        k = record.index
+        radius, height = truth.can_radii[k], truth.can_heights[k]
+        centre = _in_frame(corner, truth.can_positions[k])
+        w, x, y, z = truth.can_quaternions[k]
+        axis_z = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+        tilt = math.acos(min(1.0, max(-1.0, float(corner[:3, 2] @ axis_z))))
+        on_plate = abs(centre[2] - height / 2) < 0.005
+        inside = (radius - TOUCH_TOLERANCE <= centre[0] <= plate_inner - radius + TOUCH_TOLERANCE
+                  and radius - TOUCH_TOLERANCE <= centre[1] <= plate_inner - radius + TOUCH_TOLERANCE)
+        touches_x_wall = centre[0] - radius < TOUCH_TOLERANCE
+        if order == 0:
+            touches_y = centre[1] - radius < TOUCH_TOLERANCE
+            ideal_y = radius
+        else:
+            previous = machine.cans[order - 1].index
+            gap = np.linalg.norm(centre[:2] - _in_frame(corner, truth.can_positions[previous])[:2]) - radius - truth.can_radii[previous]
+            touches_y = gap < TOUCH_TOLERANCE
+            ideal_y += truth.can_radii[previous] + radius
+        released = record.release_time is not None and truth.held_can != k
+        placed = bool(released and on_plate and inside and tilt < UPRIGHT_TOLERANCE and touches_x_wall and touches_y)
+        results.append({
+            "can": k, "placed": placed, "radius_m": float(radius), "height_m": float(height),
+            "placement_error_mm": float(1000 * np.linalg.norm(centre[:2] - [radius, ideal_y])),
+            "tilt_deg": math.degrees(tilt), "failure": record.failure,
+        })
+    return results
+
+
+def force_metrics(rows: np.ndarray, can: int, reference_z: float) -> dict:
+    """z force RMS error during force control and the peak contact force (truth, tared at contact start)."""
+    can_at, state_at = LOG_COLUMNS.index("can"), LOG_COLUMNS.index("paper_state")
+    true_force = [LOG_COLUMNS.index(name) for name in ("true_fx", "true_fy", "true_fz")]
+    mine = rows[rows[:, can_at] == can]
+    contact = mine[(mine[:, state_at] >= 3) & (mine[:, state_at] <= 5)]
+    if not len(contact):
+        return {"force_rms_error_n": None, "peak_force_n": None}
+    forces = contact[:, true_force] - contact[0, true_force]
+    controlled = forces[contact[:, state_at] >= 4]
+    rms = float(np.sqrt(np.mean((controlled[:, 2] - reference_z) ** 2))) if len(controlled) else None
+    return {"force_rms_error_n": rms, "peak_force_n": float(np.linalg.norm(forces, axis=1).max())}
+
+
+def default_link(scenario: Scenario) -> str:
+    """egm when a link fault is enabled (only that link carries it), else inproc."""
+    return "egm" if scenario.sim.faults.link() else "inproc"
+
+
+def check_link(scenario: Scenario, link: str) -> None:
+    """Raise ScenarioError if the episode cannot run over ``link``."""
+    if link not in LINKS:
+        raise ScenarioError(f"link = {link!r} must be one of {', '.join(LINKS)}")
+    if link != "egm" and scenario.sim.faults.link():
+        raise ScenarioError(f"sim.faults.{scenario.sim.faults.link()[0]}: a link fault needs the egm link (--link egm)")
+    period = scenario.sim.control_period
+    if link == "egm" and abs(period / EGM_PERIOD - round(period / EGM_PERIOD)) > 1e-9:
+        raise ScenarioError(
+            f"sim.control_period = {period} s: the EGM link needs a whole multiple of {EGM_PERIOD} s (\\SampleRate)"
+        )
+
+
+def sim_metrics(world, scenario: Scenario) -> dict:
+    """Metrics only the simulator's truth gives, taken on the robot's side as the episode ends."""
+    return {
+        **world.safety.metrics(world, scenario.strategy.safety_force),  # truth: max force, joint limits, cans lost
+        "start_offset": world.start_offset.tolist(),  # the base's drawn start (x m, y m, yaw rad) from the nominal one
+    }
+
+
+@dataclasses.dataclass
+class SimTruth:
+    """What the simulator knows about an episode, for its log and metrics (picklable)."""
+
+    rows: np.ndarray  # (n, len(TRUTH_COLUMNS)): one row per control period
+    final: Truth  # as the episode ended, before the robot was brought to rest
+    sim_time_s: float
+    camera_delay_s: float
+    metrics: dict  # sim_metrics()
+
+
+class TruthRecorder(RobotInterface):
+    """The simulated robot, keeping its truth each control period; the same in either process."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.robot = SimRobot(scenario.sim, seed=scenario.seed)
+        self.world = self.robot.world
+        self.control_period = self.robot.control_period
+        self._rows = np.empty((round(scenario.time_limit / self.control_period) + 2, len(TRUTH_COLUMNS)))
+        self._count = 0
+        self._result: SimTruth | None = None
+
+    @property
+    def contact_time(self) -> float | None:
+        """The first held-can contact with the plate (the link faults' ``contact`` trigger)."""
+        return self.world.injector.contact_time
+
+    def start(self) -> Feedback:
+        self._count = 0
+        self._result = None
+        return self.robot.start()
+
+    def exchange(self, command: Command) -> Feedback:
+        feedback = self.robot.exchange(command)
+        if self._count == len(self._rows):  # past the time limit (settling): room for as much again
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+        self.world.log_sample(self._rows[self._count])
+        self._count += 1
+        return feedback
+
+    def stop(self) -> None:
+        self.result()  # the truth as the episode ended, not after the halt
+        self.robot.stop()
+
+    def result(self) -> SimTruth:
+        if self._result is None:
+            world = self.world
+            self._result = SimTruth(
+                rows=self._rows[: self._count].copy(),
+                final=world.truth(),
+                sim_time_s=float(world.time),
+                camera_delay_s=float(world.camera.delay),
+                metrics=sim_metrics(world, self.scenario),
+            )
+        return self._result
+
+
+class RunLog:
+    """The controller's view of a run as ROS 2 topics (:mod:`mobitasc.io.logs.bag`).
+
+    /joint_states: the measured arm joints each control cycle; /imu, /ft: each reading the controller
+    received (stamped when captured); /odom: the estimator's base pose and body twist with their
+    covariances, at the estimator's rate; /tf at the same rate: world -> base_link (the smoothed
+    pose the controller acts on, chi_u) and world -> tcp_l (the controller's forward kinematics
+    with that pose).
+    """
+
+    def __init__(self, writer: McapLogWriter, description):
+        self.writer = writer
+        self.model = description.model
+        self.data = self.model.createData()  # its own: the task chains keep state in theirs
+        self.q = description.neutral()
+        self.arm = description.joint_indices(ARM_JOINTS)
+        self.base = description.joint_indices(BASE_JOINTS)
+        self.tcp = description.frame_id("tcp_l")
+        self.next_estimate = 0.0
+
+    def feedback(self, feedback: Feedback) -> None:
+        writer = self.writer
+        writer.write_joint_state(feedback.time, ARM_JOINTS, feedback.q)
+        for measurement in feedback.measurements:
+            if measurement.sensor == "imu":
+                ax, ay, wz = measurement.values
+                writer.write_imu(measurement.t_capture, (0.0, 0.0, wz), (ax, ay, 0.0))
+            elif measurement.sensor == "ft":
+                writer.write_wrench(measurement.t_capture, measurement.values)
+
+    def estimate(self, feedback: Feedback, machine: PickAndPlace) -> None:
+        t = feedback.time
+        if machine.estimator is None or t < self.next_estimate - 1e-9:
+            return
+        self.next_estimate = t + ESTIMATOR_PERIOD
+        state = machine.estimator.estimate(t)  # a prediction: the filter is left as it is
+        c, s = math.cos(state.yaw), math.sin(state.yaw)
+        vx, vy = state.velocity
+        to_body = np.array(((c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0)))  # world velocity -> body twist
+        cov = state.covariance
+        self.writer.write_planar_odometry(
+            t, (*state.position, state.yaw), cov[_POSE_BLOCK],
+            (c * vx + s * vy, c * vy - s * vx, state.yaw_rate), to_body @ cov[_RATE_BLOCK] @ to_body.T,
+        )
+        chi_u = machine.chi_u
+        self.q[self.arm] = feedback.q
+        self.q[self.base] = chi_u
+        pin.forwardKinematics(self.model, self.data, self.q)
+        tcp = pin.updateFramePlacement(self.model, self.data, self.tcp)
+        self.writer.write_tf(t, [
+            ("world", "base_link", (chi_u[0], chi_u[1], 0.0), _yaw_quaternion(chi_u[2])),
+            ("world", "tcp_l", tcp.translation, pin.Quaternion(tcp.rotation).coeffs()),
+        ])
+
+
+_POSE_BLOCK = np.ix_((0, 1, PSI), (0, 1, PSI))  # (x, y, psi) in the estimator's state
+_RATE_BLOCK = np.ix_((2, 3, OMEGA), (2, 3, OMEGA))  # (vx, vy, omega), world frame
+
+
+def _yaw_quaternion(psi: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2))
+
+
+def _log_table(rows: np.ndarray, truth: SimTruth | None, period: float) -> np.ndarray:
+    """LOG_COLUMNS rows: the controller's rows (CONTROL_COLUMNS) joined with the truth of the same control cycle (NaN where none)."""
+    table = np.full((len(rows), len(LOG_COLUMNS)), np.nan)
+    table[:, [LOG_COLUMNS.index(c) for c in CONTROL_COLUMNS]] = rows
+    if truth is not None and len(truth.rows) and len(rows):
+        truth_cycles = np.rint(truth.rows[:, 0] / period).astype(np.int64)
+        cycles = np.rint(rows[:, 0] / period).astype(np.int64)
+        at = np.minimum(np.searchsorted(truth_cycles, cycles), len(truth_cycles) - 1)
+        found = np.flatnonzero(truth_cycles[at] == cycles)
+        columns = [LOG_COLUMNS.index(c) for c in TRUTH_COLUMNS[1:]]
+        table[np.ix_(found, columns)] = truth.rows[at[found], 1:]
+    return table
+
+
+def _unjudged(machine: PickAndPlace) -> list[dict]:
+    """The cans as the controller knows them, when the simulator's truth never came back."""
+    return [{"can": record.index, "placed": None, "failure": record.failure} for record in machine.cans]
+
+
+def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str | None = None) -> dict:
+    """Run one pick-and-place episode; write DIR (metrics.json, log.csv, rosbag/, figures) when ``out`` is given.
+
+    ``link`` is where the simulated robot runs: "inproc" (stepped by this loop) or "egm" (a spawned
+    process behind the EGM link, in real time); None: :func:`default_link`. An episode that crashes
+    or loses its link still writes what it has; its outcome starts with one of ABORTED.
+    """
+    link = default_link(scenario) if link is None else link
+    check_link(scenario, link)
+    wall_start = time.perf_counter()
+    period = scenario.sim.control_period
+    if link == "egm":
+        # Spawned first: the robot process builds its world while this one builds the strategy.
+        faults = LinkFaultInjector(scenario.sim.faults, scenario.seed) if scenario.sim.faults.link() else None
+        robot = EgmRobotProcess(functools.partial(TruthRecorder, scenario), control_period=period,
+                                feedback_watchdog=FEEDBACK_WATCHDOG_CYCLES * period, faults=faults)
+        description = load_arrangement(scenario.sim.arrangement)
+    else:
+        robot = TruthRecorder(scenario)
+        description = robot.world.robot
+    try:
+        machine = PickAndPlace(scenario, description)
+    except BaseException:
+        if link == "egm":
+            robot.finish()
+        raise
+    rows = np.empty((round(scenario.time_limit / period) + 2, len(CONTROL_COLUMNS)))  # one per cycle, written in place
+    count = 0
+    phases = {phase: i for i, phase in enumerate(Phase)}
+    phase = paper_state = phase_index = None
+    outcome, finished_at, feedback, bag, run_log = "time limit", None, None, None, None
+    try:
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            save_scenario(scenario, out / "scenario.yaml")
+            shutil.rmtree(out / BAG, ignore_errors=True)  # a run into the same directory replaces its results
+            bag = McapLogWriter(out / BAG)
+            run_log = RunLog(bag, description)
+        feedback = robot.start()
+        machine.start(feedback)
+        while feedback.time < scenario.time_limit:
+            if run_log is not None:
+                run_log.feedback(feedback)
+            command = machine.step(feedback)
+            if run_log is not None:
+                run_log.estimate(feedback, machine)
+            feedback = robot.exchange(command)
+            if count == len(rows):  # past the time limit (settling): room for as much again
+                rows = np.concatenate([rows, np.empty_like(rows)])
+            if machine.phase is not phase:  # the codes looked up once per state (an Enum hashes in Python)
+                phase = machine.phase
+                paper_state, phase_index = PAPER_STATE[phase], phases[phase]
+            _control_row(
+                rows[count], feedback.time, paper_state, phase_index, machine.current.index,
+                machine.contact_force, machine.last.yd_dot if machine.active is machine.place else _NO_VELOCITY,
+                machine.chi_u_dot,
+            )
+            count += 1
+            if machine.finished:
+                finished_at = feedback.time if finished_at is None else finished_at
+                if feedback.time - finished_at >= SETTLE_TIME:
+                    break
+        outcome = machine.outcome if machine.finished else "time limit"
+    except Exception as error:  # a crash or a lost link still leaves its log and metrics behind
+        if link == "egm" and isinstance(error, (ConnectionError, TimeoutError)):
+            log.error("EGM link lost: %s", error)
+            outcome = f"link lost: {error}"
+        else:
+            log.exception("episode crashed")
+            outcome = f"crash: {type(error).__name__}: {error}"
+    finally:
+        if bag is not None:
+            bag.close()
+        ending = robot.finish() if link == "egm" else None
+    extra = {}
+    if ending is None:
+        truth = robot.result()
+    else:
+        truth = ending.result
+        if ending.error and not outcome.startswith(ABORTED):
+            outcome = f"link lost: {ending.error_line}"
+        elif ending.error:
+            outcome += f" (robot side: {ending.error_line})"
+        extra["egm"] = {
+            "link": dataclasses.asdict(ending.link_stats), "server": ending.server_stats,
+            "robot_exitcode": ending.exitcode, "robot_error": ending.error,
+        }
+        server = ending.server_stats or {}
+        extra["egm_datagrams_lost"] = {key: server.get(key) for key in ("lost_to_controller", "lost_to_robot", "side_lost")}
+        extra["watchdog_fires"] = ending.link_stats.watchdog_fires
+    table = _log_table(rows[:count], truth, period)
+    if truth is None:
+        cans = _unjudged(machine)
+    else:
+        cans = judge_cans(truth.final, machine, machine.place.spec.robot.plate_inner_size())
+        for can in cans:
+            can.update(force_metrics(table, can["can"], scenario.strategy.force_reference_z))
+            record = next(r for r in machine.cans if r.index == can["can"])
+            can["duration_s"] = None if record.release_time is None else record.release_time - record.start_time
+    metrics = {
+        "seed": scenario.seed,
+        "link": link,
+        "outcome": outcome,
+        "aborted": outcome.startswith(ABORTED),
+        "cans_total": scenario.sim.scene.cans.count,
+        "cans_placed": None if truth is None else sum(c["placed"] for c in cans),
+        "cans": cans,
+        "sim_time_s": truth.sim_time_s if truth is not None else (feedback.time if feedback is not None else 0.0),
+        "wall_s": time.perf_counter() - wall_start,
+        "camera_delay_s": None if truth is None else truth.camera_delay_s,
+        "estimator_method": scenario.estimator_method,
+        "estimator_rejections": machine.estimator.stats.total_rejected() if machine.estimator else None,
+        "transitions": machine.transitions,
+        "mcap_messages": None if bag is None else dict(bag.counts),
+        **({} if truth is None else truth.metrics),
+        **extra,
+    }
+    if ending is not None and ending.server_stats:
+        metrics["injected_faults"] = {**metrics.get("injected_faults", {}), **ending.server_stats["lost_by_fault"]}
+    metrics["success"] = metrics["cans_placed"] == metrics["cans_total"]
+    if out is not None:
+        with open(out / "log.csv", "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(LOG_COLUMNS)
+            writer.writerows([f"{v:.6g}" for v in row] for row in table)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        if len(table):
+            from mobitasc.experiments.figures import plot_episode
+
+            plot_episode(table, LOG_COLUMNS, machine.transitions, scenario.strategy, out)
+    return metrics
+
+
+# --- the command ---------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class RunArguments:
+    """Run the pick-and-place scenario in the simulated world and write its results."""
+
+    scenario: tyro.conf.Positional[pathlib.Path | None] = None
+    """Scenario file (YAML); the shipped default when omitted."""
+    seed: int | None = None
+    """Episode seed (overrides the scenario's)."""
+    set: typing.Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """Override a scenario value, key.path=value (repeatable), e.g. --set camera.delay=0.3."""
+    out: pathlib.Path | None = None
+    """Output directory (default runs/run-<time>-seed<N>)."""
+    link: typing.Literal["inproc", "egm"] | None = None
+    """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP);
+    default egm when a link fault (faults.egm_*) is enabled, else inproc."""
+
+
+def print_summary(metrics: dict) -> None:
+    print(f"{'can':>3} {'placed':>6} {'error mm':>9} {'F rms N':>8} {'F peak N':>9} {'time s':>7}  failure")
+    for can in metrics["cans"]:
+        def number(key, digits=2):
+            value = can.get(key)
+            return "-" if value is None else f"{value:.{digits}f}"
+        print(f"{can['can']:>3} {str(can['placed']):>6} {number('placement_error_mm'):>9} {number('force_rms_error_n'):>8} "
+              f"{number('peak_force_n'):>9} {number('duration_s', 1):>7}  {can['failure'] or ''}")
+    placed = "?" if metrics["cans_placed"] is None else metrics["cans_placed"]  # no truth from a lost robot
+    print(f"placed {placed} of {metrics['cans_total']} cans; outcome: {metrics['outcome']}; "
+          f"{metrics['sim_time_s']:.1f} s simulated in {metrics['wall_s']:.1f} s")
+
+
+def main(argv: list[str] | None = None) -> int:
+    arguments = tyro.cli(RunArguments, args=argv, prog="mobitasc run")
+    try:
+        scenario = load_scenario(arguments.scenario, arguments.set, seed=arguments.seed)
+        link = default_link(scenario) if arguments.link is None else arguments.link
+        check_link(scenario, link)
+    except ScenarioError as error:
+        print(f"mobitasc run: {error}", file=sys.stderr)
+        return 2
+    out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
+    metrics = run_episode(scenario, out, link=link)
+    print_summary(metrics)
+    print(f"results in {out}")
+    return 1 if metrics["aborted"] else 0

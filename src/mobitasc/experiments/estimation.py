@@ -1,0 +1,372 @@
+"""The paper's estimation experiment (Sec. V-A, Fig. 6): hold the TCP at the plate corner while the base drives.
+
+The arm is fixed in the world and the plate rides on the base, which shuttles back and forth on a
+straight line at constant speed with smooth turnarounds (``sim.path: shuttle``). The controller
+holds the TCP's x, y and z in the plate-corner frame f1 with impedances and its orientation with PI
+rows, seeing the base only through the estimator (pose and rate as uncertainty coordinates). Given
+a near-ideal controller, what moves the TCP off the corner is the estimation error, so the true
+TCP-to-corner error (from the world's truth, used for the metrics only) measures the estimator.
+
+One episode per OOSM method, on the same seed: the same base path and the same sensor draws (the
+world replays them on every reset). The error is scored over the cruises, where the base moves at
+constant velocity: there a delay-aware method should hold the corner, while fusing the late camera
+frame as if it were current leaves an offset of about speed x delay.
+
+    mobitasc experiment estimation [--seed N] [--set key.path=value ...] [--out DIR]
+
+writes DIR/metrics.json (``rms_error_mm`` per method), DIR/log.csv (one row per method and sample),
+DIR/estimation.png (the Fig. 6 panels) and DIR/scenario.yaml (the effective settings).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime
+import json
+import math
+import pathlib
+import sys
+from typing import Annotated
+
+import numpy as np
+import tyro
+
+from mobitasc.estimation import OOSM_METHODS, BaseEstimator
+from mobitasc.interface import Command, Measurement
+from mobitasc.experiments.scenario import (
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    save_scenario,
+)
+from mobitasc.sim import SimRobot
+from mobitasc.sim.paths import ShuttlePath
+from mobitasc.task import ImpedanceConstraint, PIConstraint, TaskController
+from mobitasc.task.presets import shelf_corner_task
+
+METHODS = ("replay", "al1", "apply_as_current", "ignore_camera")
+BASE_SENSORS = ("imu", "wheel", "camera")
+
+# A pose with the TCP above the plate corner, tool pointing down (the kinematic demo's start).
+ARM_HOME_DEG = (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1)
+
+# What this experiment puts on top of the scenario file, before the user's --set (which wins).
+# The estimator's noise settings are matched to the simulated sensors (mobitasc.sim.sensors): the
+# EstimatorConfig defaults are generic and, for the wheels, 10 to 30 times the simulated noise,
+# which would make the filter lean on the late camera far more than the sensors warrant.
+SCENARIO_DEFAULTS = (
+    "path=shuttle",
+    # The issue's camera: 3 Hz, 200 ms processing delay.
+    "camera.rate=3.0",
+    "camera.delay=0.2",
+    f"sim.arm_home=[{', '.join(f'{math.radians(a):.9f}' for a in ARM_HOME_DEG)}]",
+    # IMU: accel 0.02 m/s^2 and gyro 0.002 rad/s white noise per sample; bias walks of
+    # 0.002 m/s^2/sqrt(s) and 0.0002 rad/s/sqrt(s), i.e. PSDs of their squares.
+    "estimator.sigma_accel=0.02",
+    "estimator.sigma_gyro=0.002",
+    "estimator.q_ba=4.0e-6",
+    "estimator.q_bomega=4.0e-8",
+    # Wheels: the least-squares twist from four quantized, noisy wheels scatters by 0.2-0.4 mm/s
+    # and 1 mrad/s (measured on the shipped WheelEncoderConfig); 1 mm/s also covers the 0.2 %
+    # radius scale error at the cruise speed.
+    "estimator.sigma_wheel_v=0.001",
+    "estimator.sigma_wheel_omega=0.002",
+    # Camera: 3 mm and 5 mrad noise plus the episode's 2 mm and 2 mrad calibration offset.
+    "estimator.sigma_camera_p=0.004",
+    "estimator.sigma_camera_psi=0.006",
+)
+
+
+@dataclasses.dataclass
+class EstimationArgs:
+    """The estimation experiment (paper Fig. 6): TCP-to-corner error per estimator method."""
+
+    seed: int = 0
+    """Episode seed: the same base path and sensor noise for every method."""
+    set: Annotated[list[list[str]], tyro.conf.UseAppendAction] = dataclasses.field(default_factory=list)
+    """Scenario overrides key.path=value (e.g. camera.delay=0.3, sim.shuttle.speed=0.15); repeatable."""
+    scenario: pathlib.Path | None = None
+    """Scenario file (default: the shipped default.yaml), under the experiment's defaults and --set."""
+    out: pathlib.Path | None = None
+    """Output directory (default runs/estimation-<time>)."""
+    duration: float = 24.0
+    """Simulated time per method, s."""
+    methods: tuple[str, ...] = METHODS
+    """Estimator methods to run (of replay, al1, apply_as_current, ignore_camera, oracle)."""
+    hold: tuple[float, float, float] = (0.0, 0.0, 0.12)
+    """TCP position held in the plate-corner frame f1, m: over the corner, 12 cm above it."""
+    log_every: int = 5
+    """Control cycles between logged samples (5: 50 Hz at the 4 ms cycle)."""
+
+    def __post_init__(self):
+        if not (math.isfinite(self.duration) and 1.0 <= self.duration <= 600.0):
+            raise ScenarioError(f"duration: {self.duration!r} must be in [1, 600] s")
+        if not self.methods or len(set(self.methods)) != len(self.methods):
+            raise ScenarioError(f"methods: {self.methods!r} must name each method once")
+        for method in self.methods:
+            if method not in OOSM_METHODS:
+                raise ScenarioError(f"methods: {method!r} is not one of {', '.join(OOSM_METHODS)}")
+        if not all(math.isfinite(v) for v in self.hold) or not 0.03 <= self.hold[2] <= 0.3:
+            raise ScenarioError(f"hold: {self.hold!r} must be finite with z in [0.03, 0.3] m (clear of the plate)")
+        if not 1 <= self.log_every <= 250:
+            raise ScenarioError(f"log_every: {self.log_every!r} must be in [1, 250] cycles")
+
+    def overrides(self) -> list[str]:
+        return [item for group in self.set for item in group]
+
+
+# Columns of one method's sample table (and of log.csv after the method's name).
+COLUMNS = (
+    "t", "cruising", "err_x", "err_y", "err_z",
+    "est_x", "est_y", "est_yaw", "est_vx", "est_vy",
+    "true_x", "true_y", "true_yaw", "true_vx", "true_vy",
+)  # fmt: skip
+_T, _CRUISE, _EX, _EY, _EZ, _PX, _PY, _PYAW, _VX, _VY, _TX, _TY, _TYAW, _TVX, _TVY = range(len(COLUMNS))
+
+
+@dataclasses.dataclass
+class MethodRun:
+    method: str
+    rows: np.ndarray  # (n, len(COLUMNS))
+    stats: dict
+    camera_delay: float
+    estimator_start: float  # s, when the first camera frame arrived and the estimator began
+
+
+def _controller(spec, scenario: Scenario, hold) -> TaskController:
+    """Impedances on x, y, z at the hold point and PI on the angles, with the strategy's gains."""
+    controller = TaskController(spec)
+    s = scenario.strategy
+    reference = (*hold, 0.0, 0.0, math.pi)  # ZYX angles: tool axis pointing down onto the plate
+    for name, value in zip(spec.outputs, reference):
+        if name in ("x", "y", "z"):
+            constraint = ImpedanceConstraint(
+                M=s.impedance_mass, D=s.impedance_damping, K=s.impedance_stiffness, reference=value
+            )
+        else:
+            constraint = PIConstraint(kp=s.rotation_kp, ki=s.rotation_ki, reference=value)
+        controller.constraints.set(name, constraint)
+    return controller
+
+
+def run_method(scenario: Scenario, method: str, args: EstimationArgs) -> MethodRun:
+    """One episode with the given estimator method; the truth is read for the log only."""
+    robot = SimRobot(dataclasses.replace(scenario.sim, record=False), seed=scenario.seed)
+    world = robot.world
+    path = world.path
+    controller = _controller(shelf_corner_task(world.robot), scenario, args.hold)
+    feedback = robot.start()
+    hold = np.asarray(args.hold)
+    dt = robot.control_period
+    cycles = round(args.duration / dt)
+    rows = np.full((cycles // args.log_every + 1, len(COLUMNS)), np.nan)
+    estimator: BaseEstimator | None = None
+    waiting: list[Measurement] = []  # base readings that arrived before the first camera frame
+    start = math.nan
+    zero = np.zeros(7)
+    chi_u, chi_u_dot = np.zeros(3), np.zeros(3)
+    n = 0
+    for k in range(cycles):
+        for measurement in feedback.measurements:
+            if measurement.sensor not in BASE_SENSORS:
+                continue
+            if estimator is not None:
+                estimator.push(measurement)
+            elif measurement.sensor == "camera":
+                # The first frame gives the initial pose (at its capture time), for every method
+                # alike: even ignore_camera needs one absolute fix to dead-reckon from.
+                estimator = BaseEstimator(scenario.estimator, method, measurement.values, measurement.t_capture)
+                start = feedback.time
+                for early in waiting:
+                    if early.t_capture >= measurement.t_capture:
+                        estimator.push(early)
+            else:
+                waiting.append(measurement)
+        if estimator is None:
+            qdot = zero  # nothing known of the base yet: keep the arm still
+        else:
+            state = estimator.estimate(feedback.time)
+            chi_u[:2], chi_u[2] = state.position, state.yaw
+            chi_u_dot[:2], chi_u_dot[2] = state.velocity, state.yaw_rate
+            qdot = controller.step(feedback.q, chi_u, chi_u_dot, None, dt).qdot
+        if k % args.log_every == 0:
+            # Truth at the instant the estimate above is for (the feedback time), for the metrics.
+            truth = world.truth()
+            corner = truth.plate_corner
+            row = rows[n]
+            row[_T] = feedback.time
+            row[_CRUISE] = float(path.cruising(feedback.time))
+            row[_EX : _EZ + 1] = corner[:3, :3].T @ (truth.tcp[:3, 3] - corner[:3, 3]) - hold
+            if estimator is not None:
+                row[_PX : _PYAW + 1] = chi_u
+                row[_VX : _VY + 1] = chi_u_dot[:2]
+            row[_TX : _TYAW + 1] = truth.base_pose
+            row[_TVX : _TVY + 1] = truth.base_velocity[:2]
+            n += 1
+        feedback = robot.exchange(Command(qdot=qdot))
+    robot.stop()
+    if estimator is None:
+        raise RuntimeError(f"{method}: no camera frame arrived in {args.duration} s; the estimator never started")
+    stats = {
+        "accepted": dict(estimator.stats.accepted),
+        "rejected": {key: value for key, value in estimator.stats.rejected.items() if value},
+        "out_of_sequence": estimator.stats.out_of_sequence,
+    }
+    return MethodRun(method, rows[:n], stats, world.camera.delay, start)
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(math.sqrt(np.mean(values**2))) if len(values) else math.nan
+
+
+def method_metrics(run: MethodRun) -> dict:
+    rows = run.rows
+    cruise = rows[rows[:, _CRUISE] > 0.5]
+    error = np.hypot(cruise[:, _EX], cruise[:, _EY])
+    position = np.hypot(cruise[:, _PX] - cruise[:, _TX], cruise[:, _PY] - cruise[:, _TY])
+    velocity = np.hypot(cruise[:, _VX] - cruise[:, _TVX], cruise[:, _VY] - cruise[:, _TVY])
+    yaw = np.angle(np.exp(1j * (cruise[:, _PYAW] - cruise[:, _TYAW])))
+    return {
+        "rms_error_mm": 1000 * _rms(error),
+        "max_error_mm": 1000 * float(error.max()),
+        "rms_error_x_mm": 1000 * _rms(cruise[:, _EX]),
+        "rms_error_y_mm": 1000 * _rms(cruise[:, _EY]),
+        "rms_error_z_mm": 1000 * _rms(cruise[:, _EZ]),
+        "rms_base_position_error_mm": 1000 * _rms(position),
+        "rms_base_velocity_error_mm_s": 1000 * _rms(velocity),
+        # The corner sits away from the base origin: a yaw error moves it too.
+        "rms_base_yaw_error_mrad": 1000 * _rms(yaw),
+        "estimator_start_s": run.estimator_start,
+        "estimator": run.stats,
+    }
+
+
+def run(args: EstimationArgs) -> dict:
+    scenario = load_scenario(args.scenario, [*SCENARIO_DEFAULTS, *args.overrides()], seed=args.seed)
+    if scenario.sim.path != "shuttle":
+        raise ScenarioError(
+            f"path: {scenario.sim.path!r}; the estimation experiment scores the constant-velocity cruises "
+            "of the shuttle path, so path must be shuttle"
+        )
+    path = ShuttlePath(scenario.sim.shuttle)
+    cruises = path.cruises(args.duration)
+    if not cruises:
+        raise ScenarioError(
+            f"duration: {args.duration} s ends before the first constant-velocity cruise at {path.cycle_start:.2f} s"
+        )
+    out = args.out or pathlib.Path("runs") / f"estimation-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    out.mkdir(parents=True, exist_ok=True)
+    save_scenario(scenario, out / "scenario.yaml")
+    runs = [run_method(scenario, method, args) for method in args.methods]
+    for r in runs:
+        # Every scored sample must come from a running estimator (NaN estimates otherwise).
+        if not r.estimator_start < cruises[0][0]:
+            raise ScenarioError(
+                f"sim.shuttle.start_time: the first camera frame arrived at {r.estimator_start:.2f} s, after the "
+                f"base started cruising ({cruises[0][0]:.2f} s); let the base rest longer"
+            )
+    write_log(runs, out / "log.csv")
+    per_method = {r.method: method_metrics(r) for r in runs}
+    metrics = {
+        "rms_error_mm": {m: v["rms_error_mm"] for m, v in per_method.items()},
+        "max_error_mm": {m: v["max_error_mm"] for m, v in per_method.items()},
+        "methods": per_method,
+        "seed": scenario.seed,
+        "duration_s": args.duration,
+        "hold_m": list(args.hold),
+        "camera_delay_s": runs[0].camera_delay,
+        "camera_rate_hz": scenario.sim.camera.rate,
+        "path": {"kind": "shuttle", **dataclasses.asdict(scenario.sim.shuttle)},
+        "cruises_s": [list(c) for c in cruises],
+        "cruise_samples": int(np.sum(runs[0].rows[:, _CRUISE] > 0.5)),
+        "sample_period_s": args.log_every * scenario.sim.control_period,
+        "error": "TCP minus hold point in f1, x-y norm, true poses, over the cruises",
+    }
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    plot(runs, path, out / "estimation.png", metrics)
+    metrics["out"] = str(out)
+    return metrics
+
+
+def write_log(runs: list[MethodRun], file: pathlib.Path) -> None:
+    with open(file, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["method", *COLUMNS])
+        for r in runs:
+            for row in r.rows:
+                writer.writerow([r.method, *(f"{v:.7g}" for v in row)])
+
+
+def plot(runs: list[MethodRun], path: ShuttlePath, file: pathlib.Path, metrics: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    # replay and al1 nearly coincide: al1 dotted on top, so that both stay visible.
+    styles = {
+        "replay": ("tab:blue", "-"), "al1": ("tab:green", ":"), "apply_as_current": ("tab:red", "-"),
+        "ignore_camera": ("tab:orange", "-"), "oracle": ("tab:purple", "-"),
+    }  # fmt: skip
+    for r in runs:
+        t, (color, style) = r.rows[:, _T], styles[r.method]
+        label = f"{r.method} ({metrics['rms_error_mm'][r.method]:.1f} mm rms)"
+        axes[0].plot(t, 1000 * r.rows[:, _EX], color=color, ls=style, lw=1.2, label=label)
+        axes[1].plot(t, 1000 * r.rows[:, _EY], color=color, ls=style, lw=1.2)
+        axes[2].plot(t, r.rows[:, _VX], color=color, lw=0.8)
+        axes[2].plot(t, r.rows[:, _VY], color=color, lw=0.8, ls="--")
+    truth = runs[0].rows
+    axes[2].plot(truth[:, _T], truth[:, _TVX], color="k", lw=0.8, label="true vx")
+    axes[2].plot(truth[:, _T], truth[:, _TVY], color="k", lw=0.8, ls="--", label="true vy (dashed: vy, per method)")
+    for ax in axes:
+        for a, b in metrics["cruises_s"]:
+            ax.axvspan(a, b, color="0.93", lw=0)
+        ax.grid(alpha=0.3)
+    limit = max(5.0, 1.5 * max(metrics["max_error_mm"].values()))
+    for ax, axis in zip(axes[:2], "xy"):
+        ax.set_ylabel(f"{axis} error in f1 [mm]")
+        ax.set_ylim(-limit, limit)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[2].legend(loc="upper right", fontsize=8)
+    axes[2].set_ylabel("estimated base velocity [m/s]")
+    axes[2].set_xlabel("time [s] (shaded: constant-velocity cruises, where the rms is taken)")
+    fig.suptitle(
+        f"TCP held at the plate corner while the base shuttles: camera {metrics['camera_rate_hz']:g} Hz, "
+        f"{1000 * metrics['camera_delay_s']:.0f} ms late (seed {metrics['seed']})"
+    )
+    fig.tight_layout()
+    fig.savefig(file, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    experiments = {"estimation": EstimationArgs}
+    if argv and argv[0] in ("-h", "--help"):
+        print("usage: mobitasc experiment estimation [--seed N] [--set key.path=value ...] [--out DIR]")
+        return 0
+    if not argv or argv[0] not in experiments:
+        given = repr(argv[0]) if argv else "none"
+        print(f"mobitasc experiment: unknown experiment {given}; allowed: {', '.join(experiments)}", file=sys.stderr)
+        return 2
+    try:
+        args = tyro.cli(EstimationArgs, args=argv[1:], prog="mobitasc experiment estimation")
+        metrics = run(args)
+    except ScenarioError as error:
+        print(f"mobitasc experiment estimation: {error}", file=sys.stderr)
+        return 2
+    print(f"{'method':<18} {'rms mm':>8} {'max mm':>8} {'base pos rms mm':>16} {'base vel rms mm/s':>18}")
+    for method, values in metrics["methods"].items():
+        print(
+            f"{method:<18} {values['rms_error_mm']:8.2f} {values['max_error_mm']:8.2f} "
+            f"{values['rms_base_position_error_mm']:16.2f} {values['rms_base_velocity_error_mm_s']:18.2f}"
+        )
+    print(f"camera delay {1000 * metrics['camera_delay_s']:.0f} ms, {metrics['cruise_samples']} cruise samples per method")
+    print(f"results in {metrics['out']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

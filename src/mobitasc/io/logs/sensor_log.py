@@ -1,0 +1,90 @@
+"""Sensor logs (LOG.csv) in and estimates (EST.csv) out.
+
+LOG.csv: header ``sensor,t_capture,t_arrival,a,b,c``; one row per measurement, in arrival order::
+
+    imu,t_capture,t_arrival,ax,ay,wz        body-frame acceleration m/s^2, gyro yaw rate rad/s
+    wheel,t_capture,t_arrival,vx,vy,wz      body-frame velocity m/s, yaw rate rad/s
+    camera,t_capture,t_arrival,x,y,psi      world position m, yaw rad
+
+Times are in seconds on one clock. A row that cannot be read raises :class:`LogFormatError` with
+its line number. Non-finite *values* (nan, inf) are read as such: the estimator rejects and counts
+them, as it would on the robot. EST.csv: header ``t,x,y,psi,vx,vy,wz,sx,sy,spsi``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import pathlib
+
+import numpy as np
+
+from mobitasc.errors import LogFormatError
+from mobitasc.estimation.filter import EST_COLUMNS
+from mobitasc.estimation.model import SENSOR_NAMES
+from mobitasc.interface import Measurement
+
+LOG_COLUMNS = ("sensor", "t_capture", "t_arrival", "a", "b", "c")
+
+
+def read_log(path: str | pathlib.Path) -> list[Measurement]:
+    """The measurements of a LOG.csv, in file (arrival) order."""
+    path = pathlib.Path(path)
+    measurements = []
+    with path.open(newline="") as handle:
+        rows = csv.reader(handle)
+        header = next(rows, None)
+        if header is None or tuple(cell.strip() for cell in header) != LOG_COLUMNS:
+            raise LogFormatError(f"{path}:1: header must be {','.join(LOG_COLUMNS)}, got {','.join(header or [])!r}")
+        previous_arrival = -math.inf
+        for row in rows:
+            line = rows.line_num
+            if not row or (len(row) == 1 and not row[0].strip()):
+                continue
+            where = f"{path}:{line}"
+            if len(row) != len(LOG_COLUMNS):
+                raise LogFormatError(
+                    f"{where}: expected {len(LOG_COLUMNS)} fields ({','.join(LOG_COLUMNS)}), got {len(row)}"
+                )
+            sensor = row[0].strip()
+            if sensor not in SENSOR_NAMES:
+                raise LogFormatError(f"{where}: sensor must be one of {', '.join(SENSOR_NAMES)}, got {sensor!r}")
+            numbers = []
+            for name, cell in zip(LOG_COLUMNS[1:], row[1:]):
+                try:
+                    numbers.append(float(cell))
+                except ValueError:
+                    raise LogFormatError(f"{where}: {name} must be a number, got {cell.strip()!r}") from None
+            t_capture, t_arrival = numbers[0], numbers[1]
+            for name, value in (("t_capture", t_capture), ("t_arrival", t_arrival)):
+                if not math.isfinite(value):
+                    raise LogFormatError(f"{where}: {name} must be a finite time in s, got {value!r}")
+            if t_arrival < t_capture:
+                raise LogFormatError(f"{where}: t_arrival {t_arrival!r} must be >= t_capture {t_capture!r}")
+            if t_arrival < previous_arrival:
+                raise LogFormatError(
+                    f"{where}: rows must be in arrival order; t_arrival {t_arrival!r} < previous {previous_arrival!r}"
+                )
+            previous_arrival = t_arrival
+            measurements.append(Measurement(sensor, t_capture, t_arrival, np.array(numbers[2:])))
+    return measurements
+
+
+def write_log(path: str | pathlib.Path, measurements) -> None:
+    """Write measurements (in arrival order) as a LOG.csv."""
+    with pathlib.Path(path).open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(LOG_COLUMNS)
+        for m in measurements:
+            writer.writerow(
+                [m.sensor, repr(float(m.t_capture)), repr(float(m.t_arrival))] + [repr(float(v)) for v in m.values]
+            )
+
+
+def write_estimates(path: str | pathlib.Path, rows) -> None:
+    """Write estimator rows (``EST_COLUMNS``) as an EST.csv, at full float precision."""
+    with pathlib.Path(path).open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(EST_COLUMNS)
+        for row in rows:
+            writer.writerow([repr(float(v)) for v in row])

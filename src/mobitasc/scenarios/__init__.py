@@ -1,1 +1,0 @@
-"""Scenarios: complete runs of the controller with their metrics and figures."""

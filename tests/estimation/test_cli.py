@@ -1,0 +1,126 @@
+"""LOG.csv / EST.csv files and the ``mobitasc estimate`` command."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from mobitasc.cli import main as mobitasc
+from mobitasc.estimation import EST_COLUMNS, EstimatorConfig, EstimatorStats, estimate_log
+from mobitasc.io.logs.sensor_log import LogFormatError, read_log, write_log
+from mobitasc.estimation.synthetic import simulate
+
+HEADER = "sensor,t_capture,t_arrival,a,b,c\n"
+
+
+@pytest.fixture(scope="module")
+def log():
+    return simulate(EstimatorConfig(), 2.0, np.random.default_rng(21))
+
+
+def test_log_round_trip(tmp_path, log):
+    path = tmp_path / "log.csv"
+    write_log(path, log.measurements)
+    back = read_log(path)
+    assert [(m.sensor, m.t_capture, m.t_arrival) for m in back] == [
+        (m.sensor, m.t_capture, m.t_arrival) for m in log.measurements
+    ]
+    np.testing.assert_array_equal(np.array([m.values for m in back]), np.array([m.values for m in log.measurements]))
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ("imu,0.01,0.01,0,0\n", r"bad.csv:3: expected 6 fields"),
+        ("gps,0.01,0.01,0,0,0\n", r"bad.csv:3: sensor must be one of imu, wheel, camera, got 'gps'"),
+        ("imu,0.01,0.01,0,x,0\n", r"bad.csv:3: b must be a number, got 'x'"),
+        ("imu,nan,0.01,0,0,0\n", r"bad.csv:3: t_capture must be a finite time"),
+        ("camera,0.02,0.01,0,0,0\n", r"bad.csv:3: t_arrival 0.01 must be >= t_capture 0.02"),
+        ("imu,0.005,0.005,0,0,0\n", r"bad.csv:3: rows must be in arrival order"),
+    ],
+)
+def test_malformed_rows_name_their_line(tmp_path, body, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(HEADER + "imu,0.01,0.01,0,0,0\n" + body)
+    with pytest.raises(LogFormatError, match=message):
+        read_log(path)
+
+
+def test_bad_header(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text("sensor,t,a,b,c\n")
+    with pytest.raises(LogFormatError, match="bad.csv:1: header must be sensor,t_capture,t_arrival,a,b,c"):
+        read_log(path)
+
+
+def test_estimate_command_writes_one_row_per_imu_sample(tmp_path, log, capsys):
+    log_path, est_path = tmp_path / "log.csv", tmp_path / "est.csv"
+    write_log(log_path, log.measurements)
+    config_path = tmp_path / "noise.yaml"
+    config_path.write_text("sigma_camera_p: 0.006\n")
+    code = mobitasc(
+        [
+            "estimate",
+            str(log_path),
+            "--method",
+            "apply-as-current",
+            "--out",
+            str(est_path),
+            "--config",
+            str(config_path),
+        ]
+    )
+    assert code == 0
+    with est_path.open() as handle:
+        rows = list(csv.reader(handle))
+    assert tuple(rows[0]) == EST_COLUMNS
+    stats = EstimatorStats()
+    expected = estimate_log(read_log(log_path), "apply_as_current", EstimatorConfig(sigma_camera_p=0.006), stats=stats)
+    # Uncompensated 300 ms old frames of a moving base fail the gate; the summary says how many.
+    assert stats.rejected["gated"] > 0
+    assert f"rejected {{'gated': {stats.rejected['gated']}}}" in capsys.readouterr().err
+    assert len(rows) - 1 == len(expected) == sum(m.sensor == "imu" for m in log.measurements)
+    np.testing.assert_array_equal(np.array(rows[1:], dtype=float), np.array(expected))
+    arrivals = [m.t_arrival for m in log.measurements if m.sensor == "imu"]
+    np.testing.assert_array_equal(np.array(rows[1:], dtype=float)[:, 0], arrivals)
+
+
+def test_estimate_command_reports_bad_input(tmp_path, capsys):
+    bad_log = tmp_path / "log.csv"
+    bad_log.write_text(HEADER + "imu,0.01,0.01,0,0,0\nimu,0.02,0.02,0,0\n")
+    assert mobitasc(["estimate", str(bad_log), "--out", str(tmp_path / "est.csv")]) == 2
+    assert "log.csv:3: expected 6 fields" in capsys.readouterr().err
+    bad_config = tmp_path / "noise.yaml"
+    bad_config.write_text("q_jerk: 1\n")
+    good_log = tmp_path / "good.csv"
+    good_log.write_text(HEADER + "imu,0.01,0.01,0,0,0\n")
+    assert mobitasc(["estimate", str(good_log), "--out", str(tmp_path / "est.csv"), "--config", str(bad_config)]) == 2
+    assert "unknown estimator config key 'q_jerk'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        mobitasc(["estimate", str(good_log), "--method", "kalman", "--out", str(tmp_path / "est.csv")])
+
+
+def test_non_finite_values_in_a_log_are_counted_not_fatal(tmp_path, log, capsys):
+    path = tmp_path / "log.csv"
+    write_log(path, log.measurements)
+    lines = path.read_text().splitlines()
+    camera_line = next(i for i, line in enumerate(lines) if line.startswith("camera"))
+    fields = lines[camera_line].split(",")
+    fields[3] = "nan"
+    lines[camera_line] = ",".join(fields)
+    path.write_text("\n".join(lines) + "\n")
+    stats = EstimatorStats()
+    rows = estimate_log(read_log(path), "replay", EstimatorConfig(), stats=stats)
+    assert stats.rejected["non_finite"] == 1 and stats.accepted["camera"] == 5
+    assert np.all(np.isfinite(np.array(rows)))
+    assert mobitasc(["estimate", str(path), "--out", str(tmp_path / "est.csv")]) == 0
+    assert "'non_finite': 1" in capsys.readouterr().err
+
+
+def test_oracle_sees_frames_at_capture_time(log):
+    """The oracle's rows equal replay's rows once every measurement arrives at its capture time."""
+    undelayed = [type(m)(m.sensor, m.t_capture, m.t_capture, m.values) for m in log.measurements]
+    undelayed.sort(key=lambda m: m.t_capture)
+    oracle = estimate_log(log.measurements, "oracle", initial_pose=(0, 0, 0), initial_time=0.0)
+    replay = estimate_log(undelayed, "replay", initial_pose=(0, 0, 0), initial_time=0.0)
+    np.testing.assert_array_equal(np.array(oracle), np.array(replay))

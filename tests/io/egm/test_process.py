@@ -1,0 +1,52 @@
+"""EgmRobotProcess: a robot in a spawned process behind EGM, its result at the end, its failures."""
+
+import numpy as np
+import pytest
+from tests.io.egm.fakes import KinematicArm
+
+from mobitasc.interface import Command
+from mobitasc.io.egm.process import EgmRobotProcess, RobotProcessError
+
+
+class CountingArm(KinematicArm):
+    def result(self) -> dict:
+        return {"applied": len(self.applied), "stopped": self.stopped}
+
+
+def make_counting_arm() -> CountingArm:
+    return CountingArm()
+
+
+def make_nothing():
+    raise ValueError("no robot here")
+
+
+def test_a_session_and_the_robot_sides_result():
+    robot = EgmRobotProcess(make_counting_arm, start_timeout=20.0, feedback_timeout=1.0)
+    try:
+        feedback = robot.start()
+        assert robot.robot_egm_address[0] == "127.0.0.1" and robot.robot_egm_address[1] > 0
+        for _ in range(50):
+            feedback = robot.exchange(Command(qdot=np.full(7, 0.1)))
+    finally:
+        ending = robot.finish()
+    assert feedback.time > 0.0 and len(feedback.q) == 7
+    assert ending.error is None and ending.exitcode == 0
+    assert ending.server_stats["ended_by"] == "stop_event"
+    assert ending.result["stopped"] and ending.result["applied"] >= 50
+    assert ending.link_stats.egm_accepted >= 51
+    assert robot.finish() is ending  # idempotent
+
+
+def test_a_robot_that_cannot_be_built_fails_the_start_with_its_error():
+    robot = EgmRobotProcess(make_nothing)
+    with pytest.raises(RobotProcessError, match="failed before the start: ValueError: no robot here"):
+        robot.start()
+    ending = robot.finish()
+    assert "ValueError: no robot here" in ending.error and ending.result is None
+    assert ending.exitcode == 0 and ending.server_stats is None
+
+
+def test_bad_timeouts_are_named():
+    with pytest.raises(ValueError, match="EgmRobotProcess.result_timeout = 0 must be a positive number"):
+        EgmRobotProcess(make_counting_arm, result_timeout=0)

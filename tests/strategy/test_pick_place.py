@@ -1,0 +1,297 @@
+"""The pick-and-place strategy end to end in the simulated world (short episodes)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mobitasc import cli
+from mobitasc.experiments.scenario import load_scenario
+from mobitasc.experiments.episode import run_episode
+from mobitasc._kernels import SENSED_SIZE, plate_force_kernel, sense_kernel, sensed_views
+from mobitasc.strategy.pick_place import MIN_APPROACH_TIME, MinJerk, Phase, PickAndPlace
+from mobitasc.sim import SimRobot
+from mobitasc.spatial import planar_rotation, wrap_angle
+
+ONE_CAN = ["cans.count=1", "time_limit=40"]
+PAPER_ORDER = ["pick_approach", "pick_descend", "pick_lift", "transport", "approach", "contact_z", "contact_y", "contact_x", "release", "retract", "done"]
+
+
+def _started(scenario):
+    """The simulated robot and the strategy for ``scenario``, started: (robot, machine, first feedback)."""
+    robot = SimRobot(scenario.sim, seed=scenario.seed)
+    machine = PickAndPlace(scenario, robot.world.robot)
+    feedback = robot.start()
+    machine.start(feedback)
+    return robot, machine, feedback
+
+
+@pytest.fixture(scope="module")
+def one_can_episode(tmp_path_factory):
+    out = tmp_path_factory.mktemp("episode")
+    return run_episode(load_scenario(overrides=ONE_CAN), out), out
+
+
+def test_one_can_is_placed_in_the_corner(one_can_episode):
+    metrics, out = one_can_episode
+    assert metrics["outcome"] == "ok" and metrics["success"]
+    (can,) = metrics["cans"]
+    assert can["placed"] and can["placement_error_mm"] < 3.0
+    assert 4.0 < can["peak_force_n"] < 15.0
+    assert can["force_rms_error_n"] < 2.0
+    assert [name for _, name in metrics["transitions"]] == PAPER_ORDER
+    for name in ("metrics.json", "log.csv", "scenario.yaml", "forces.png", "velocities.png", "base_path.png"):
+        assert (out / name).stat().st_size > 0
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["cans_placed"] == 1
+    # The drawn start of the base, as the world drew it from the seed (so a run can be told apart).
+    world = SimRobot(load_scenario(overrides=ONE_CAN).sim, seed=metrics["seed"]).world
+    assert saved["start_offset"] == world.start_offset.tolist() and any(saved["start_offset"])
+
+
+def test_transitions_follow_the_force_thresholds(one_can_episode):
+    _, out = one_can_episode
+    log = np.genfromtxt(out / "log.csv", delimiter=",", names=True)
+    state = log["paper_state"]
+    entering_4 = np.flatnonzero((state[1:] == 4) & (state[:-1] == 3))[0] + 1
+    entering_5 = np.flatnonzero((state[1:] == 5) & (state[:-1] == 4))[0] + 1
+    entering_6 = np.flatnonzero((state[1:] == 6) & (state[:-1] == 5))[0] + 1
+    # Each row holds the force the controller decided on (filtered, tared): the switch comes on
+    # the first cycle past the threshold; in y and x the threshold is over the sliding level, the
+    # mean force over the search's first sliding_window = 0.3 s.
+    assert log["fz"][entering_4] < -4.0 <= log["fz"][entering_4 - 1]
+    for axis, start, end in (("fy", entering_4, entering_5), ("fx", entering_5, entering_6)):
+        elapsed = log["t"][start + 1:end + 1] - log["t"][start]  # at each cycle's decision
+        force = log[axis][start + 1:end + 1]
+        window = elapsed < 0.3 - 1e-6
+        rise = np.abs(force - force[window].mean())
+        assert rise[-1] > 2.0 - 0.01 and rise[~window][:-1].max() <= 2.0 + 0.01
+    # The base keeps moving from state 2 until the release.
+    moving = (state >= 2) & (state <= 5)
+    assert np.hypot(log["base_vx"][moving], log["base_vy"][moving]).min() > 1e-3
+
+
+def test_the_far_can_is_reached_near_the_preferred_posture():
+    # The joint-space transport's target: checked with the robot's kinematics, independent of the solver.
+    scenario = load_scenario(overrides=ONE_CAN)
+    robot = SimRobot(scenario.sim, seed=scenario.seed)
+    machine = PickAndPlace(scenario, robot.world.robot)
+    machine.chi_u[:] = (0.42 + 0.07, 0.22 - 0.07, 0.05)  # the base off its centre and turned
+    goal = np.array([0.055, 0.21, 0.19, 0.0, 0.0, np.pi])
+    q = machine._solve_place(goal)
+    y = machine._outputs_at(machine.place, q)
+    assert np.abs(y[:3] - goal[:3]).max() < 2e-4
+    model = robot.world.robot
+    lower, upper = model.position_lower[-7:], model.position_upper[-7:]
+    assert np.minimum(q - lower, upper - q).min() > 0.1  # rad away from every joint limit
+
+
+def test_a_search_without_contact_ends_in_a_safe_hold_with_the_can():
+    scenario = load_scenario(overrides=ONE_CAN + ["strategy.search_distance_z=0.005"])
+    robot, machine, feedback = _started(scenario)
+    hold_z = None
+    while feedback.time < 30 and not (machine.phase == Phase.SAFE_HOLD and feedback.time - machine.phase_start > 1.5):
+        feedback = robot.exchange(machine.step(feedback))
+        if machine.phase == Phase.SAFE_HOLD and hold_z is None:
+            hold_z = machine.last.y[2]
+    assert machine.phase == Phase.SAFE_HOLD
+    assert machine.outcome == "no z contact within 0.005 m"
+    assert robot.world.truth().held_can == 0  # kept holding
+    assert machine.last.y[2] > hold_z + 0.04  # retracted (by retract_height, 5 cm)
+
+
+def test_a_state_that_outlasts_its_timeout_is_reported():
+    metrics = run_episode(load_scenario(overrides=ONE_CAN + ["strategy.state_timeout=2", "strategy.transport_time=3"]))
+    assert metrics["outcome"] == "timeout in pick_approach after 2.0 s"
+    assert not metrics["success"] and metrics["cans"][0]["failure"] == metrics["outcome"]
+
+
+def test_run_command_and_a_bad_override(tmp_path, capsys):
+    assert cli.main(["run", "--set", "cans.count=1", "--set", "time_limit=2", "--out", str(tmp_path)]) == 0
+    assert "placed 0 of 1 cans; outcome: time limit" in capsys.readouterr().out
+    assert cli.main(["run", "--set", "camera.dely=0.3"]) == 2
+    assert "sim.camera.dely: unknown key 'dely'" in capsys.readouterr().err
+
+
+def _run_until(robot, machine, feedback, done, limit=40.0):
+    """Step the episode until done(feedback) holds (or ``limit`` s of simulated time)."""
+    while feedback.time < limit and not done(feedback):
+        feedback = robot.exchange(machine.step(feedback))
+    return feedback
+
+
+def test_the_pick_measures_how_far_the_can_reaches_below_the_cup_and_the_z_search_is_short():
+    scenario = load_scenario(overrides=ONE_CAN)
+    robot, machine, feedback = _started(scenario)
+    feedback = _run_until(robot, machine, feedback, lambda _: machine.phase == Phase.PICK_LIFT)
+    truth = robot.world.truth()
+    k = machine.current.index
+    bottom = truth.can_positions[k][2] - truth.can_heights[k] / 2  # the can still stands on the stand
+    assert machine.current.reach == pytest.approx(truth.tcp[2, 3] - bottom, abs=5e-4)
+    gap = machine.current.reach - truth.can_heights[k]
+    assert -5e-4 < gap < scenario.sim.gripper.capture_distance + 5e-4
+    # The z search starts with the can's bottom search_clearance above the plate: it lasts
+    # about that distance at the search speed (plus the force build-up), not the height range.
+    feedback = _run_until(robot, machine, feedback, lambda _: machine.phase == Phase.CONTACT_Y)
+    (start,) = [t for t, name in machine.transitions if name == "contact_z"]
+    s = scenario.strategy
+    assert feedback.time - start < (s.search_clearance + 0.005) / s.search_speed_z + 0.3
+
+
+def test_the_approach_moves_at_its_speed_and_ends_with_the_can_just_above_the_plate():
+    scenario = load_scenario(overrides=ONE_CAN)
+    s = scenario.strategy
+    robot, machine, feedback = _started(scenario)
+    legs = []
+    while feedback.time < 40.0 and machine.phase != Phase.CONTACT_Z:
+        if machine.phase == Phase.APPROACH and (not legs or legs[-1] is not machine.move):
+            legs.append(machine.move)
+        feedback = robot.exchange(machine.step(feedback))
+    # Level to above the search start (the few centimetres the base drove during the transport),
+    # then down: each at approach_speed on average, none shorter than MIN_APPROACH_TIME.
+    assert len(legs) == 2
+    for leg in legs:
+        distance = np.linalg.norm(leg.goal[:3] - leg.start[:3])
+        assert leg.duration == pytest.approx(max(MIN_APPROACH_TIME, distance / s.approach_speed))
+    assert legs[0].duration < legs[1].duration
+    (start,) = [t for t, name in machine.transitions if name == "approach"]
+    assert feedback.time - start < legs[0].duration + legs[1].duration + 0.5
+    # Where the z search starts, the held can's bottom is search_clearance above the plate (truth).
+    truth = robot.world.truth()
+    k = machine.current.index
+    corner = truth.plate_corner
+    centre = corner[:3, :3].T @ (truth.can_positions[k] - corner[:3, 3])
+    assert centre[2] - truth.can_heights[k] / 2 == pytest.approx(s.search_clearance, abs=0.002)
+
+
+def test_the_transport_keeps_the_held_can_clear_of_the_stand_and_the_plate():
+    import mujoco
+
+    scenario = load_scenario(overrides=["cans.count=2", "time_limit=40"])
+    robot, machine, feedback = _started(scenario)
+    model, data = robot.world.model, robot.world.data
+    cans = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"can_{i}") for i in range(2)]
+    plate = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "plate")
+    plate_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == plate]
+    clearance = {}
+    while feedback.time < 40.0 and not machine.finished:
+        feedback = robot.exchange(machine.step(feedback))
+        if machine.phase == Phase.TRANSPORT:
+            k = machine.current.index
+            others = [cans[1 - k], *plate_geoms]
+            # Exact distances between the geoms (truth), searched up to 0.2 m.
+            nearest = min(mujoco.mj_geomDistance(model, data, cans[k], g, 0.2, None) for g in others)
+            clearance[k] = min(clearance.get(k, np.inf), nearest)
+    assert machine.outcome == "ok" and sorted(clearance) == [0, 1]
+    assert min(clearance.values()) > 0.02
+
+
+def test_the_return_goes_straight_to_above_the_next_can():
+    metrics = run_episode(load_scenario(overrides=["cans.count=2", "time_limit=60"]))
+    assert metrics["success"]
+    names = [name for _, name in metrics["transitions"]]
+    assert names[names.index("return"):][:2] == ["return", "pick_descend"]
+    assert names.count("pick_approach") == 1
+
+
+def test_a_min_jerk_move_runs_on_its_own_clock():
+    move = MinJerk([0.0, 1.0], [1.0, 3.0], t0=2.0, duration=2.0)
+    position, rate = move.at(3.0)  # half way at real time: the closed form's midpoint
+    assert position == pytest.approx([0.5, 2.0]) and rate == pytest.approx([0.9375, 1.875])
+    position, rate = move.at(4.0, speed=0.5)  # a second at half speed: three quarters of the way
+    s = 0.75
+    assert position[0] == pytest.approx(s**3 * (10 - 15 * s + 6 * s * s))
+    assert rate[0] == pytest.approx(0.5 * 30 * s * s * (1 - s) ** 2 / 2.0)
+    assert not move.done()
+    position, rate = move.at(10.0)
+    assert move.done() and position == pytest.approx([1.0, 3.0]) and not rate.any()
+
+
+def test_a_move_the_arm_cannot_follow_slows_down():
+    scenario = load_scenario(overrides=ONE_CAN)
+    robot, machine, feedback = _started(scenario)
+    feedback = _run_until(robot, machine, feedback, lambda f: f.time > 0.5)
+    assert machine.phase == Phase.PICK_APPROACH and machine.move_speed == 1.0
+    clock = machine.move._clock
+    machine.pick.solver.softened = True  # as if the last solve had to relax the outputs
+    feedback = robot.exchange(machine.step(feedback))
+    assert machine.move_speed == 0.5
+    assert machine.move._clock - clock == pytest.approx(0.5 * scenario.sim.control_period)
+    for _ in range(10):
+        machine.pick.solver.softened = True
+        feedback = robot.exchange(machine.step(feedback))
+    assert machine.move_speed == pytest.approx(0.1)  # never below a tenth: the move still ends
+    assert not machine.pick.solver.softened  # this pose is well inside the arm's reach
+    feedback = robot.exchange(machine.step(feedback))
+    assert machine.move_speed == pytest.approx(0.1 + scenario.sim.control_period / 0.1)  # taking up real time
+
+
+def _plate_force_reference(readings, inertia, alpha, tare_gains):
+    """The F/T steps of PickAndPlace._sense written out with numpy, one reading at a time."""
+    last, count, force, tare, out = np.full((3, 3), np.nan), 0, np.zeros(3), np.zeros(3), []
+    for wrench, (ix, iy), gain in zip(readings, inertia, tare_gains):
+        finite = wrench is not None and len(wrench) == 6 and np.all(np.isfinite(wrench))
+        if finite:
+            last[count % 3] = wrench[:3]
+            if count == 0:
+                last[1:] = wrench[:3]
+            median = np.median(last, axis=0) + (ix, iy, 0.0)
+            if count == 0:
+                force, tare = median.copy(), median.copy()
+            count += 1
+            force = force + alpha * (median - force)
+        if gain > 0:
+            tare = tare + gain * (force - tare)
+        out.append((count if finite else -1, force - tare))
+    return out
+
+
+def test_the_plate_force_kernel_equals_its_numpy_steps():
+    rng = np.random.default_rng(4)
+    readings = [rng.normal(0.0, 3.0, 6) for _ in range(40)]
+    readings[5] = None
+    readings[9][2] = np.nan
+    readings[13] = np.zeros(3)  # wrong length: no reading
+    readings[20][:3] += (0.0, 0.0, 40.0)  # a single spike: the median drops it
+    inertia = rng.normal(0.0, 0.5, (40, 2))
+    tare_gains = [0.004 if i < 25 else 0.0 for i in range(40)]  # the tare holds in contact
+    expected = _plate_force_reference(readings, inertia, 0.2, tare_gains)
+    last, count = np.full((3, 3), np.nan), 0
+    force, tare, contact, on_f2 = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6)
+    for wrench, (ix, iy), gain, (count_ref, contact_ref) in zip(readings, inertia, tare_gains, expected):
+        result = plate_force_kernel(np.empty(0) if wrench is None else wrench, last, count, ix, iy, 0.2, gain,
+                                    force, tare, contact, on_f2)
+        assert result == count_ref
+        count = result if result >= 0 else count
+        np.testing.assert_allclose(contact, contact_ref, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(on_f2[:3], -contact)
+
+
+def test_the_sense_kernel_smooths_the_pose_and_adds_the_plate_inertia():
+    rng = np.random.default_rng(7)
+    mass, alpha, gain, dt = 1.3, 0.2, 0.08, 0.004
+    sensed = np.zeros(SENSED_SIZE)
+    views = sensed_views(sensed)
+    views["ft_last"][:] = np.nan
+    chi_u = np.array([0.5, -0.2, np.pi - 0.01])
+    views["chi_u"][:] = chi_u
+    readings, inertia, count = [], [], 0
+    for k in range(30):
+        # The estimate's yaw crosses pi: the error is the short way round.
+        estimate = np.array([0.5, -0.2, -np.pi + 0.02]) + rng.normal(0.0, 0.01, 3)
+        rate, acceleration = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 2.0, 2)
+        views["estimate"][:], views["chi_u_dot"][:], views["base_acceleration"][:] = estimate, rate, acceleration
+        smooth = k != 4  # no estimator yet: chi_u stays
+        if smooth:
+            error = estimate - chi_u
+            error[2] = wrap_angle(error[2])
+            chi_u = chi_u + rate * dt + gain * (error - rate * dt)
+        inertia.append(mass * planar_rotation(chi_u[2]).T @ acceleration)
+        readings.append(rng.normal(0.0, 3.0, 6))
+        count = sense_kernel(readings[-1], sensed, count, mass, alpha, 0.004, gain, dt, smooth)
+        np.testing.assert_allclose(views["chi_u"], chi_u, rtol=0, atol=1e-12)
+        assert abs(chi_u[2] - np.pi) < 0.1 or abs(chi_u[2] + np.pi) < 0.1
+    expected = _plate_force_reference(readings, inertia, alpha, [0.004] * len(readings))
+    assert count == expected[-1][0]
+    np.testing.assert_allclose(views["contact_force"], expected[-1][1], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(views["force_on_f2"][:3], -views["contact_force"])
