@@ -20,7 +20,8 @@ import pathlib
 import sys
 import tempfile
 
-from mobitasc.experiments.campaign import DEFAULT_EPISODE, resolve_episode, run_campaign
+from mobitasc.experiments.campaign import DEFAULT_EPISODE, run_campaign
+from mobitasc.experiments.campaign_workers import resolve_episode
 from mobitasc.experiments.scenario import load_scenario
 
 

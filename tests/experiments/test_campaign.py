@@ -18,17 +18,9 @@ import numpy as np
 import pytest
 
 from mobitasc import cli
-from mobitasc.experiments.campaign import (
-    CampaignError,
-    distribution,
-    episode_seed,
-    plain,
-    read_records,
-    run_campaign,
-    run_one,
-    summarize,
-    wilson_interval,
-)
+from mobitasc.experiments.campaign import episode_seed, read_records, run_campaign
+from mobitasc.experiments.campaign_summary import distribution, summarize, wilson_interval
+from mobitasc.experiments.campaign_workers import CampaignError, plain, run_one
 from mobitasc.experiments.scenario import load_scenario
 
 TESTS = pathlib.Path(__file__).parents[2]  # the repository root: tests.* import from there

@@ -37,26 +37,31 @@ run single-threaded (``OMP_NUM_THREADS`` and the like default to 1 in their envi
 
 from __future__ import annotations
 
-import collections
-import concurrent.futures
 import contextlib
 import dataclasses
 import datetime
-import importlib
 import json
-import math
-import multiprocessing
 import os
 import pathlib
 import sys
 import time
-import traceback
 import typing
 from typing import Annotated, Literal
 
 import numpy as np
 import tyro
 
+from mobitasc.experiments.campaign_summary import format_summary, plot_summary, summarize
+from mobitasc.experiments.campaign_workers import (
+    THREAD_VARIABLES,
+    CampaignError,
+    Episode,
+    episode_name,
+    local_records,
+    plain,
+    ray_records,
+    resolve_episode,
+)
 from mobitasc.experiments.scenario import (
     Scenario,
     ScenarioError,
@@ -67,20 +72,6 @@ from mobitasc.experiments.scenario import (
 from mobitasc.sim.faults import FAULT_KINDS
 
 DEFAULT_EPISODE = "mobitasc.experiments.episode:run_episode"
-Z95 = 1.959963984540054  # two-sided 95 % quantile of the standard normal
-PERCENTILES = (5, 25, 50, 75, 95, 99)
-# One episode per worker and one worker per CPU: threaded BLAS or numba pools inside the workers
-# would only fight over the same cores (idle BLAS threads spin). Read by the libraries when a worker
-# loads them, so they are set in this process's environment, which the workers inherit.
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
-
-Episode = typing.Callable[[Scenario], dict]
-
-
-class CampaignError(ScenarioError):
-    """A campaign that cannot start or resume; the message names the option or file at fault."""
-
-
 # ----------------------------------------------------------------------------- seeds
 def episode_seed(root: int, index: int) -> int:
     """The seed of episode ``index``: ``SeedSequence(root).spawn(n)[index]`` as a plain integer.
@@ -91,175 +82,6 @@ def episode_seed(root: int, index: int) -> int:
     """
     child = np.random.SeedSequence(root, spawn_key=(index,))
     return int(child.generate_state(1, np.uint64)[0]) >> 1
-
-
-# ----------------------------------------------------------------------------- one episode
-def episode_name(episode: Episode) -> str:
-    return f"{episode.__module__}:{episode.__qualname__}"
-
-
-def resolve_episode(name: str) -> Episode:
-    """``module:function`` to the function (for the command line and for resuming)."""
-    module_name, sep, function_name = name.partition(":")
-    if not sep or not module_name or not function_name:
-        raise CampaignError(f"episode: {name!r} is not of the form module:function")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as error:
-        raise CampaignError(f"episode: cannot import {module_name!r}: {error}") from None
-    function = getattr(module, function_name, None)
-    if not callable(function):
-        raise CampaignError(f"episode: {module_name!r} has no function {function_name!r}")
-    return function
-
-
-def plain(value):
-    """JSON-ready data: numpy scalars and arrays as Python values, tuples as lists, NaN and
-    infinities as None (strict JSON has no such numbers), anything else unknown as its str()."""
-    if isinstance(value, dict):
-        return {str(k): plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return plain(value.tolist())
-    if isinstance(value, np.generic):
-        return plain(value.item())
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if value is None or isinstance(value, (bool, int, str)):
-        return value
-    return str(value)
-
-
-def run_one(episode: Episode, scenario: Scenario, index: int) -> dict:
-    """Episode ``index`` (its seed already in ``scenario``) as a record; never raises an Exception."""
-    start = time.perf_counter()
-    head = {"index": index, "seed": scenario.seed}
-    try:
-        metrics = episode(scenario)
-        if not isinstance(metrics, dict):
-            raise TypeError(f"the episode function returned {type(metrics).__name__}, not a dict of metrics")
-        if metrics.get("seed", scenario.seed) != scenario.seed:
-            raise ValueError(f"the episode reported seed {metrics['seed']!r} for seed {scenario.seed}")
-        record = {**head, **plain(metrics), **head}
-        record.setdefault("wall_s", time.perf_counter() - start)
-        return record
-    except Exception as error:  # noqa: BLE001 (any failure of the episode is its record)
-        return failure(index, scenario.seed, f"error: {type(error).__name__}: {error}",
-                       traceback.format_exc(), time.perf_counter() - start)
-
-
-def failure(index: int, seed: int, outcome: str, error: str, wall_s: float | None = None) -> dict:
-    return {"index": index, "seed": seed, "success": False, "outcome": outcome, "error": error, "wall_s": wall_s}
-
-
-# ----------------------------------------------------------------------------- backends
-Task = tuple[int, Scenario]
-
-
-def local_records(episode: Episode, tasks: list[Task], workers: int) -> typing.Iterator[dict]:
-    """Records from a spawned process pool, in completion order.
-
-    A worker that dies (a segfault, os._exit) breaks the whole pool, and every episode in flight
-    fails with it. Those are re-run one at a time in a pool of their own: the one that breaks it
-    again is recorded as a crash, the others finish normally, and the campaign goes on.
-    """
-    queue = collections.deque(tasks)
-    while queue:
-        suspects = yield from _pool_pass(episode, queue, workers)
-        for task in suspects:
-            yield from _isolated(episode, task)
-
-
-def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
-    # spawn: the parent may hold threads (tqdm's monitor, BLAS) that fork would copy half-locked.
-    return concurrent.futures.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-
-
-def _pool_pass(episode: Episode, queue: collections.deque, workers: int):
-    """Run the queue until it is empty (returns []) or the pool breaks (returns the tasks in flight)."""
-    executor = _pool(workers)
-    pending: dict[concurrent.futures.Future, Task] = {}
-    try:
-        while queue or pending:
-            # A short window: an interrupt has little to cancel, and a broken pool few suspects.
-            while queue and len(pending) < 2 * workers:
-                try:
-                    future = executor.submit(run_one, episode, queue[0][1], queue[0][0])
-                except concurrent.futures.process.BrokenProcessPool:  # broke since the last wait
-                    return sorted(pending.values(), key=lambda t: t[0])
-                pending[future] = queue.popleft()
-            done, _ = concurrent.futures.wait(pending, return_when=concurrent.futures.FIRST_COMPLETED)
-            broken = []
-            for future in sorted(done, key=lambda f: pending[f][0]):
-                task = pending.pop(future)
-                try:
-                    record = future.result()
-                except concurrent.futures.process.BrokenProcessPool:
-                    broken.append(task)
-                    continue
-                except Exception as error:  # noqa: BLE001 (the record did not come back, e.g. unpicklable)
-                    record = failure(task[0], task[1].seed, f"error: {type(error).__name__}: {error}",
-                                     traceback.format_exc())
-                yield record
-            if broken:
-                return sorted([*broken, *pending.values()], key=lambda t: t[0])
-        return []
-    finally:
-        executor.shutdown(wait=False, cancel_futures=True)
-
-
-def _isolated(episode: Episode, task: Task) -> typing.Iterator[dict]:
-    executor = _pool(1)
-    try:
-        record = executor.submit(run_one, episode, task[1], task[0]).result()
-    except concurrent.futures.process.BrokenProcessPool as error:
-        record = failure(task[0], task[1].seed, "crash: the worker process died", repr(error))
-    except Exception as error:  # noqa: BLE001 (as in _pool_pass)
-        record = failure(task[0], task[1].seed, f"error: {type(error).__name__}: {error}", traceback.format_exc())
-    finally:
-        executor.shutdown(wait=False, cancel_futures=True)
-    yield record
-
-
-def ray_records(episode: Episode, tasks: list[Task], workers: int | None, address: str | None) -> typing.Iterator[dict]:
-    """Records from Ray tasks, in completion order. Joins the cluster at ``address`` (or the one
-    this process is already connected to); otherwise starts a local Ray with ``workers`` CPUs and
-    stops it at the end."""
-    try:
-        import ray
-    except ImportError:
-        raise CampaignError("backend: ray is not installed; pip install 'mobitasc[ray]'") from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False,
-                 log_to_driver=False)  # episodes' own output would tear the progress bar
-    try:
-        # max_retries=0: a task whose worker dies is a crashed episode to record, not to repeat.
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
-        window = 2 * (workers or max(1, int(ray.cluster_resources().get("CPU", 1))))
-        queue = collections.deque(tasks)
-        pending: dict = {}
-        try:
-            while queue or pending:
-                while queue and len(pending) < window:
-                    task = queue.popleft()
-                    pending[remote.remote(episode, task[1], task[0])] = task
-                ready, _ = ray.wait(list(pending), num_returns=1)
-                for ref in ready:
-                    task = pending.pop(ref)
-                    try:
-                        record = ray.get(ref)
-                    except ray.exceptions.RayError as error:
-                        kind = "crash" if isinstance(error, ray.exceptions.WorkerCrashedError) else "error"
-                        record = failure(task[0], task[1].seed, f"{kind}: {type(error).__name__}", str(error))
-                    yield record
-        finally:
-            for ref in pending:
-                ray.cancel(ref, force=True)
-    finally:
-        if started:
-            ray.shutdown()
 
 
 # ----------------------------------------------------------------------------- the record file
@@ -287,162 +109,6 @@ def read_records(path: pathlib.Path, repair: bool = False) -> dict[int, dict]:
             raise CampaignError(f"{path} line {number}: episode {index} is recorded twice")
         records[index] = record
     return records
-
-
-# ----------------------------------------------------------------------------- statistics
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float] | None:
-    """Wilson score interval for a binomial proportion: the p with |successes/n - p| <= z sqrt(p(1-p)/n).
-    Unlike the normal approximation it stays inside [0, 1] and is not empty at 0 or n successes."""
-    if n == 0:
-        return None
-    p = successes / n
-    denominator = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denominator
-    half = z / denominator * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def distribution(values: typing.Iterable) -> dict:
-    """count, mean, sample std, min, percentiles (linear interpolation) and max of the finite values."""
-    data = np.array([v for v in values if v is not None and math.isfinite(v)], float)
-    if data.size == 0:
-        return {"count": 0}
-    out = {"count": int(data.size), "mean": float(data.mean()),
-           "std": float(data.std(ddof=1)) if data.size > 1 else 0.0, "min": float(data.min())}
-    out.update({f"p{q}": float(v) for q, v in zip(PERCENTILES, np.percentile(data, PERCENTILES))})
-    out["max"] = float(data.max())
-    return out
-
-
-def _cans(record: dict) -> list[dict]:
-    return record.get("cans") or []
-
-
-def _placement_errors(record: dict) -> list[float]:
-    return [c.get("placement_error_mm") for c in _cans(record) if c.get("placed")]
-
-
-def _kind(record: dict) -> str:
-    return str(record.get("outcome", "unknown")).split(":")[0].strip()
-
-
-def safety_counts(records: list[dict]) -> dict:
-    """Episodes, crashes (outcome "crash..."), errors, unsafe episodes (true contact force above the
-    safety limit or a joint limit hit), cans lost and successes among ``records``."""
-    outcomes = [str(r.get("outcome", "")) for r in records]
-    return {
-        "episodes": len(records),
-        "crashes": sum(o.startswith("crash") for o in outcomes),
-        "errors": sum(o.startswith("error") for o in outcomes),
-        "unsafe": sum(bool(r.get("unsafe")) for r in records),
-        "cans_lost": sum(r.get("cans_lost") or 0 for r in records),
-        "successes": sum(bool(r.get("success")) for r in records),
-        "outcomes": dict(collections.Counter(_kind(r) for r in records).most_common()),
-    }
-
-
-def _worst_key(record: dict):
-    # Failures first, fewest cans placed first, then the largest placement error.
-    total = record.get("cans_total") or 0
-    fraction = (record.get("cans_placed") or 0) / total if total else 0.0
-    errors = [e for e in _placement_errors(record) if e is not None]
-    return (bool(record.get("success")), fraction, -max(errors, default=0.0), record["index"])
-
-
-def summarize(records: list[dict], worst: int = 10) -> dict:
-    """The campaign's statistics.
-
-    ``success_rate`` (every can placed) with its Wilson 95 % interval ``success_rate_ci95``;
-    ``outcomes``: episodes by the outcome's kind (the text before any ':'); ``can_failures``: the
-    cans not placed by their ``failure`` text ("unreported" where the episode gave none); distributions
-    (:func:`distribution`) of ``placement_error_mm`` and ``time_per_can_s`` over placed cans, of
-    ``force_rms_error_n`` and ``peak_force_n`` over the cans that report one, and of the episodes'
-    ``episode_wall_s``; ``worst_episodes``: failures first (fewest cans placed), then the largest
-    placement error, each with its seed. ``crashes``, ``unsafe`` and ``cans_lost`` over all episodes
-    (:func:`safety_counts`), and where episodes had injected faults, ``by_fault``: those counts per
-    fault kind and in ``total``.
-    """
-    n = len(records)
-    successes = sum(bool(r.get("success")) for r in records)
-    interval = wilson_interval(successes, n)
-    cans = [c for r in records for c in _cans(r)]
-    placed = [c for c in cans if c.get("placed")]
-    outcomes = collections.Counter(_kind(r) for r in records)
-    why = collections.Counter(str(c.get("failure") or "unreported") for c in cans if not c.get("placed"))
-    ranked = sorted(records, key=_worst_key)[:worst]
-    counts = safety_counts(records)
-    present = {r["fault"] for r in records if r.get("fault")}
-    kinds = [k for k in FAULT_KINDS if k in present] + sorted(present - set(FAULT_KINDS))
-    by_fault = {kind: safety_counts([r for r in records if r.get("fault") == kind]) for kind in kinds}
-    if by_fault:
-        by_fault["total"] = counts
-    return {
-        "episodes": n,
-        "successes": successes,
-        "success_rate": successes / n if n else None,
-        "success_rate_ci95": list(interval) if interval else None,
-        "outcomes": dict(sorted(outcomes.items(), key=lambda item: -item[1])),
-        "can_failures": dict(sorted(why.items(), key=lambda item: -item[1])),
-        "crashes": counts["crashes"],
-        "unsafe": counts["unsafe"],
-        "cans_lost": counts["cans_lost"],
-        "by_fault": by_fault,
-        "cans_total": sum(r.get("cans_total") or 0 for r in records),
-        "cans_placed": sum(r.get("cans_placed") or 0 for r in records),
-        "placement_error_mm": distribution(c.get("placement_error_mm") for c in placed),
-        "force_rms_error_n": distribution(c.get("force_rms_error_n") for c in cans),
-        "peak_force_n": distribution(c.get("peak_force_n") for c in cans),
-        "time_per_can_s": distribution(c.get("duration_s") for c in placed),
-        "episode_wall_s": distribution(r.get("wall_s") for r in records),
-        "worst_episodes": [
-            {"index": r["index"], "seed": r["seed"], "outcome": r.get("outcome"), "success": bool(r.get("success")),
-             "cans_placed": r.get("cans_placed"), "cans_total": r.get("cans_total"),
-             "max_placement_error_mm": max((e for e in _placement_errors(r) if e is not None), default=None)}
-            for r in ranked
-        ],
-    }
-
-
-def plot_summary(records: list[dict], summary: dict, path: pathlib.Path) -> None:
-    """Histograms of placement error, force RMS error and time per can, and the outcomes."""
-    # The object API with the Agg canvas: no pyplot state and no change to the caller's backend.
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    cans = [c for r in records for c in _cans(r)]
-    placed = [c for c in cans if c.get("placed")]
-    panels = (
-        ("placement error [mm]", [c.get("placement_error_mm") for c in placed]),
-        ("force RMS error [N]", [c.get("force_rms_error_n") for c in cans]),
-        ("time per placed can [s]", [c.get("duration_s") for c in placed]),
-    )
-    figure = Figure(figsize=(11, 7.5))
-    FigureCanvasAgg(figure)
-    axes = figure.subplots(2, 2).ravel()
-    for ax, (label, values) in zip(axes, panels):
-        values = [v for v in values if v is not None]
-        if values:
-            ax.hist(values, bins=min(40, max(5, len(values) // 5)), color="tab:blue", alpha=0.8)
-            ax.axvline(float(np.median(values)), color="k", linestyle="--", label=f"median {np.median(values):.3g}")
-            ax.legend(loc="upper right")
-        else:
-            ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
-        ax.set_xlabel(label)
-        ax.set_ylabel("cans")
-    # Successes apart from the failures by outcome: an episode may end "ok" with a can not placed.
-    bars = collections.Counter("all placed" if r.get("success") else _kind(r) for r in records)
-    names = sorted(bars, key=lambda name: (name != "all placed", -bars[name]))
-    axes[3].bar(names, [bars[name] for name in names],
-                color=["tab:green" if name == "all placed" else "tab:red" for name in names])
-    axes[3].set_ylabel("episodes")
-    axes[3].set_xlabel("every can placed (green); the others by outcome (red)")
-    rate, interval = summary["success_rate"], summary["success_rate_ci95"]
-    title = f"{summary['episodes']} episodes"
-    if rate is not None:
-        title += f": success {100 * rate:.1f} % (95 % CI {100 * interval[0]:.1f}-{100 * interval[1]:.1f} %)"
-    figure.suptitle(title)
-    figure.tight_layout()
-    figure.savefig(path, dpi=100)
 
 
 # ----------------------------------------------------------------------------- the campaign
@@ -652,33 +318,6 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print(format_summary(summary, out))
     return 0
-
-
-def format_summary(summary: dict, out: pathlib.Path) -> str:
-    speed = summary["episodes_per_minute"] or 0.0
-    head = f"episodes            {summary['episodes']} ({summary['episodes_run']} run now, {summary['wall_s']:.1f} s"
-    lines = [f"{head}, {speed:.1f} per minute)"]
-    if summary["success_rate"] is not None:
-        low, high = summary["success_rate_ci95"]
-        rate = 100 * summary["success_rate"]
-        lines.append(f"success rate        {rate:.1f} % (95 % CI {100 * low:.1f} - {100 * high:.1f} %)")
-    lines.append(f"outcomes            {', '.join(f'{k} {v}' for k, v in summary['outcomes'].items())}")
-    if summary["can_failures"]:
-        lines.append(f"cans not placed     {', '.join(f'{k} {v}' for k, v in summary['can_failures'].items())}")
-    for key, unit in (("placement_error_mm", "mm"), ("force_rms_error_n", "N"), ("time_per_can_s", "s")):
-        d = summary[key]
-        if d["count"]:
-            lines.append(f"{key:<20}median {d['p50']:.3g} {unit}, p95 {d['p95']:.3g} {unit}, max {d['max']:.3g} {unit}"
-                         f" ({d['count']} cans)")
-    lines.append(f"crashes, unsafe      {summary['crashes']}, {summary['unsafe']} episodes; cans lost {summary['cans_lost']}")
-    for kind, counts in summary["by_fault"].items():
-        lines.append(f"  {kind:<18}{counts['episodes']} episodes: crashes {counts['crashes']}, unsafe {counts['unsafe']}, "
-                     f"cans lost {counts['cans_lost']}, every can placed {counts['successes']}")
-    failed = [w for w in summary["worst_episodes"] if not w["success"]]
-    if failed:
-        lines.append("failed (seed)       " + ", ".join(f"{w['seed']} ({w['outcome']})" for w in failed[:5]))
-    lines.append(f"results in {out}")
-    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -26,119 +26,77 @@ import yaml
 
 from mobitasc.errors import ScenarioError
 from mobitasc.estimation import OOSM_METHODS, EstimatorConfig
+from mobitasc.fields import bounded, check_fields, described, describe
 from mobitasc.sim import SimConfig
 
 
 
 
-def _check(key: str, value: float, low: float, high: float, unit: str = "") -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
-        raise ScenarioError(f"{key}: {value!r} is outside the allowed range [{low}, {high}]{unit}")
-
-
 @dataclasses.dataclass(frozen=True)
 class StrategyConfig:
     """The six-state pick-and-place strategy (paper Fig. 5). Forces are the plate's F/T reading
-    in the plate frame (N): pressing down on the plate reads negative z."""
+    in the plate frame (N): pressing down on the plate reads negative z. Measured effects of the
+    values are in docs/results.md."""
 
-    contact_force_z: float = -4.0  # state 3 -> 4 when the z force falls below it, N, [-20, -0.5]
-    contact_force_xy: float = 2.0  # states 4 -> 5 and 5 -> 6 when |force| along the search rises this far above its sliding level, N, [0.5, 20]
-    hold_force_xy: float = 1.0  # N the can is held against its y neighbour (or the wall) by force while x searches, [0.1, 10]
-    sliding_window: float = 0.3  # s at the start of an xy search over which its sliding force level (friction) is averaged, [0.05, 2]
-    force_reference_z: float = -5.0  # z force regulated from state 4 on, N, [-20, -0.5]
-    search_speed_z: float = 0.01  # m/s, [0.002, 0.1]
-    search_speed_xy: float = 0.01  # m/s, [0.002, 0.1]
-    search_distance_z: float = 0.15  # m of travel before a z search gives up, [0.005, 0.3]
-    search_distance_xy: float = 0.25  # m of travel before an xy search gives up, [0.005, 0.5]
-    approach_clearance: float = 0.02  # m the held can's bottom clears the tallest can on the plate while hovering in state 2 (and the cup the tallest can on the stand before the guarded pick), [0.005, 0.2]
-    search_clearance: float = 0.008  # m between the held can's bottom and the plate top where state 2 ends and the guarded z search starts, [0.002, 0.1]
-    approach_margin: float = 0.01  # m from the walls (beyond the largest can radius) where state 2 ends, [0, 0.2]
-    transport_time: float = 2.0  # s for each long move: the return to the stand, the approach above a can there, and the state-2 joint-space move, [0.5, 30]
-    approach_speed: float = 0.15  # m/s, mean speed of each state-2 move in f1 (level to above the search start, then down to it), [0.01, 1]
-    lift_time: float = 1.0  # s for the vertical lift after the pick and the retract after the release, [0.2, 30]
-    impedance_mass: float = 1.0  # M of the position impedances, kg, (0, 100]
-    impedance_damping: float = 60.0  # D, N s/m, [0, 1e4]
-    impedance_stiffness: float = 900.0  # K, N/m, [0, 1e5]
-    # D of the force controllers, N s/m, (0, 1e5]: a velocity error e of the base estimate biases the
-    # force by D e (500 gave 0.5 N RMS on the default path, 150 gives 0.2 N).
-    force_damping: float = 150.0
-    rotation_kp: float = 8.0  # 1/s, PI on the Euler angles, [0, 100]
-    rotation_ki: float = 2.0  # 1/s^2, [0, 100]
-    elbow_clearance: float = 0.12  # m the elbow keeps above the plate's borders, [0, 0.5]
-    force_filter: float = 0.02  # s, time constant of the low-pass on the F/T reading, [0, 1]
-    pose_smoothing: float = 0.3  # s over which the controller takes up the estimator's pose corrections, [0, 2]
-    pick_speed: float = 0.03  # m/s of the guarded descent onto the can at the stand, [0.002, 0.1]
-    posture: tuple[float, ...] = tuple(math.radians(a) for a in (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1))  # rad, the arm's preferred posture (null space), 7 joints
-    posture_gain: float = 0.5  # 1/s, [0, 10]
-    # rad^2/s, [0, 10]: placing, the null space also climbs the arm's manipulability (log det),
-    # away from the singular postures the driving base pushes it towards; 0: off. At 0.05, 1000
-    # episodes (root seed 0) placed every can in 98.4 % (97.6 % off): 2 cans pulled off in the xy
-    # searches (11 off), but 7 unsafe episodes (3 off), the first can's descent touching a wall.
-    manipulability_gain: float = 0.0
-    # m the lifted can's bottom clears the tallest can on the stand, [0.01, 0.3]: the joint-space
-    # transport that follows can dip on its way (at 3 cm, 1 in 100 episodes hit the next can).
-    lift_height: float = 0.06
-    retract_height: float = 0.05  # m the TCP rises at least after the release (and in a safe hold), [0.01, 0.3]
-    state_timeout: float = 15.0  # s, the longest any one state may last, [1, 300]
-    safety_force: float = 25.0  # N, any F/T force above it stops the can: retract and hold, [1, 200]
-    ft_loss_cycles: int = 5  # control cycles without a finite F/T reading before a safe hold, [1, 1000]
-    pose_sigma_limit: float = 0.02  # m, base position uncertainty (1 sigma) above which placing stops: safe hold, [0.001, 1]
+    contact_force_z: float = bounded(-4.0, -20.0, -0.5, "N", "state 3 -> 4 when the z force falls below it")
+    contact_force_xy: float = bounded(2.0, 0.5, 20.0, "N", "states 4 -> 5 and 5 -> 6 when |force| along the search rises this far above its sliding level")
+    hold_force_xy: float = bounded(1.0, 0.1, 10.0, "N", "the can is held against its y neighbour (or the wall) by force while x searches")
+    sliding_window: float = bounded(0.3, 0.05, 2.0, "s", "at the start of an xy search, over which its sliding force level (friction) is averaged")
+    force_reference_z: float = bounded(-5.0, -20.0, -0.5, "N", "z force regulated from state 4 on")
+    search_speed_z: float = bounded(0.01, 0.002, 0.1, "m/s", "speed of the guarded z search")
+    search_speed_xy: float = bounded(0.01, 0.002, 0.1, "m/s", "speed of the guarded x and y searches")
+    search_distance_z: float = bounded(0.15, 0.005, 0.3, "m", "travel before a z search gives up")
+    search_distance_xy: float = bounded(0.25, 0.005, 0.5, "m", "travel before an xy search gives up")
+    approach_clearance: float = bounded(0.02, 0.005, 0.2, "m", "the held can's bottom clears the tallest can on the plate while hovering in state 2 (and the cup the tallest can on the stand before the guarded pick)")
+    search_clearance: float = bounded(0.008, 0.002, 0.1, "m", "between the held can's bottom and the plate top where state 2 ends and the guarded z search starts")
+    approach_margin: float = bounded(0.01, 0.0, 0.2, "m", "from the walls (beyond the largest can radius) where state 2 ends")
+    transport_time: float = bounded(2.0, 0.5, 30.0, "s", "each long move: the return to the stand, the approach above a can there, the state-2 joint-space move")
+    approach_speed: float = bounded(0.15, 0.01, 1.0, "m/s", "mean speed of each state-2 move in f1 (level to above the search start, then down to it)")
+    lift_time: float = bounded(1.0, 0.2, 30.0, "s", "the vertical lift after the pick and the retract after the release")
+    impedance_mass: float = bounded(1.0, 0.0, 100.0, "kg", "M of the position impedances", low_open=True)
+    impedance_damping: float = bounded(60.0, 0.0, 1e4, "N s/m", "D of the position impedances")
+    impedance_stiffness: float = bounded(900.0, 0.0, 1e5, "N/m", "K of the position impedances")
+    force_damping: float = bounded(150.0, 0.0, 1e5, "N s/m", "D of the force controllers: a velocity error e of the base estimate biases the force by D e", low_open=True)
+    rotation_kp: float = bounded(8.0, 0.0, 100.0, "1/s", "PI on the Euler angles, proportional gain")
+    rotation_ki: float = bounded(2.0, 0.0, 100.0, "1/s^2", "PI on the Euler angles, integral gain")
+    elbow_clearance: float = bounded(0.12, 0.0, 0.5, "m", "the elbow keeps this far above the plate's borders (null space)")
+    force_filter: float = bounded(0.02, 0.0, 1.0, "s", "time constant of the low-pass on the F/T reading")
+    pose_smoothing: float = bounded(0.3, 0.0, 2.0, "s", "over which the controller takes up the estimator's pose corrections")
+    pick_speed: float = bounded(0.03, 0.002, 0.1, "m/s", "speed of the guarded descent onto the can at the stand")
+    posture: tuple[float, ...] = bounded(tuple(math.radians(a) for a in (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1)),
+                                         -2 * math.pi, 2 * math.pi, "rad", "the arm's preferred posture (null space), 7 joints")
+    posture_gain: float = bounded(0.5, 0.0, 10.0, "1/s", "pull towards the preferred posture")
+    manipulability_gain: float = bounded(0.0, 0.0, 10.0, "rad^2/s", "placing, the null space also climbs the arm's manipulability (log det), away from singular postures; 0: off")
+    lift_height: float = bounded(0.06, 0.01, 0.3, "m", "the lifted can's bottom clears the tallest can on the stand (the transport that follows can dip)")
+    retract_height: float = bounded(0.05, 0.01, 0.3, "m", "the TCP rises at least this after the release (and in a safe hold)")
+    state_timeout: float = bounded(15.0, 1.0, 300.0, "s", "the longest any one state may last")
+    safety_force: float = bounded(25.0, 1.0, 200.0, "N", "any F/T force above it stops the can: retract and hold")
+    ft_loss_cycles: int = bounded(5, 1, 1000, "cycles", "control cycles without a finite F/T reading before a safe hold", integer=True)
+    pose_sigma_limit: float = bounded(0.02, 0.001, 1.0, "m", "base position uncertainty (1 sigma) above which placing stops: safe hold")
 
     def __post_init__(self):
-        _check("strategy.contact_force_z", self.contact_force_z, -20.0, -0.5, " N")
-        _check("strategy.contact_force_xy", self.contact_force_xy, 0.5, 20.0, " N")
-        _check("strategy.hold_force_xy", self.hold_force_xy, 0.1, 10.0, " N")
-        _check("strategy.sliding_window", self.sliding_window, 0.05, 2.0, " s")
-        _check("strategy.force_reference_z", self.force_reference_z, -20.0, -0.5, " N")
-        _check("strategy.search_speed_z", self.search_speed_z, 0.002, 0.1, " m/s")
-        _check("strategy.search_speed_xy", self.search_speed_xy, 0.002, 0.1, " m/s")
-        _check("strategy.search_distance_z", self.search_distance_z, 0.005, 0.3, " m")
-        _check("strategy.search_distance_xy", self.search_distance_xy, 0.005, 0.5, " m")
-        _check("strategy.approach_clearance", self.approach_clearance, 0.005, 0.2, " m")
-        _check("strategy.search_clearance", self.search_clearance, 0.002, 0.1, " m")
-        _check("strategy.approach_margin", self.approach_margin, 0.0, 0.2, " m")
-        _check("strategy.transport_time", self.transport_time, 0.5, 30.0, " s")
-        _check("strategy.approach_speed", self.approach_speed, 0.01, 1.0, " m/s")
-        _check("strategy.lift_time", self.lift_time, 0.2, 30.0, " s")
-        _check("strategy.impedance_mass", self.impedance_mass, 1e-6, 100.0, " kg")
-        _check("strategy.impedance_damping", self.impedance_damping, 0.0, 1e4, " N s/m")
-        _check("strategy.impedance_stiffness", self.impedance_stiffness, 0.0, 1e5, " N/m")
-        _check("strategy.force_damping", self.force_damping, 1e-6, 1e5, " N s/m")
-        _check("strategy.rotation_kp", self.rotation_kp, 0.0, 100.0, " 1/s")
-        _check("strategy.rotation_ki", self.rotation_ki, 0.0, 100.0, " 1/s^2")
-        _check("strategy.elbow_clearance", self.elbow_clearance, 0.0, 0.5, " m")
-        _check("strategy.force_filter", self.force_filter, 0.0, 1.0, " s")
-        _check("strategy.pose_smoothing", self.pose_smoothing, 0.0, 2.0, " s")
-        _check("strategy.pick_speed", self.pick_speed, 0.002, 0.1, " m/s")
-        if len(self.posture) != 7 or not all(math.isfinite(v) and abs(v) <= 2 * math.pi for v in self.posture):
+        check_fields(self, "strategy", ScenarioError)
+        if len(self.posture) != 7:
             raise ScenarioError(f"strategy.posture: {self.posture!r} must be 7 joint angles within [-2 pi, 2 pi] rad")
-        _check("strategy.posture_gain", self.posture_gain, 0.0, 10.0, " 1/s")
-        _check("strategy.manipulability_gain", self.manipulability_gain, 0.0, 10.0, " rad^2/s")
-        _check("strategy.lift_height", self.lift_height, 0.01, 0.3, " m")
-        _check("strategy.retract_height", self.retract_height, 0.01, 0.3, " m")
-        _check("strategy.state_timeout", self.state_timeout, 1.0, 300.0, " s")
-        _check("strategy.safety_force", self.safety_force, 1.0, 200.0, " N")
-        _check("strategy.ft_loss_cycles", self.ft_loss_cycles, 1, 1000, "")
-        _check("strategy.pose_sigma_limit", self.pose_sigma_limit, 0.001, 1.0, " m")
 
 
 @dataclasses.dataclass(frozen=True)
 class Scenario:
     """Everything an episode needs besides its seed."""
 
-    seed: int = 0  # episode seed: can sizes, base path, sensor noise and delays
-    estimator_method: str = "replay"  # one of mobitasc.estimation.OOSM_METHODS
-    time_limit: float = 120.0  # s of simulated time before the episode is cut off, [1, 3600]
-    sim: SimConfig = dataclasses.field(default_factory=SimConfig)
-    estimator: EstimatorConfig = dataclasses.field(default_factory=EstimatorConfig)
-    strategy: StrategyConfig = dataclasses.field(default_factory=StrategyConfig)
+    seed: int = bounded(0, 0, math.inf, "", "episode seed: can sizes, base path, sensor noise and delays", integer=True)
+    estimator_method: str = described("replay", f"how late camera frames are fused, one of {', '.join(OOSM_METHODS)}")
+    time_limit: float = bounded(120.0, 1.0, 3600.0, "s", "of simulated time before the episode is cut off")
+    sim: SimConfig = described(default_factory=SimConfig, doc="the simulated world")
+    estimator: EstimatorConfig = described(default_factory=EstimatorConfig, doc="the base-pose estimator")
+    strategy: StrategyConfig = described(default_factory=StrategyConfig, doc="the pick-and-place strategy")
 
     def __post_init__(self):
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ScenarioError(f"seed: {self.seed!r} must be an integer >= 0")
+        check_fields(self, "", ScenarioError)
         if self.estimator_method not in OOSM_METHODS:
             raise ScenarioError(f"estimator_method: {self.estimator_method!r} is not one of {', '.join(OOSM_METHODS)}")
-        _check("time_limit", self.time_limit, 1.0, 3600.0, " s")
 
 
 SHORTCUTS = {"camera": "sim.camera", "imu": "sim.imu", "wheel": "sim.wheel", "ft": "sim.ft", "gripper": "sim.gripper",
@@ -310,3 +268,13 @@ def load_scenario(path: str | pathlib.Path | None = None, overrides: typing.Sequ
 def save_scenario(scenario: Scenario, path: pathlib.Path) -> None:
     """Write the effective scenario, so that a run can be repeated from its output folder."""
     path.write_text(yaml.safe_dump(to_dict(scenario), sort_keys=False))
+
+
+def format_scenario(scenario: Scenario) -> str:
+    """Every key of the resolved scenario with its value, allowed range and meaning, as YAML
+    (the notes as comments): what ``mobitasc run --print-config`` prints."""
+    lines = []
+    for key, value, notes in describe(scenario):
+        text = yaml.safe_dump({key: to_dict(value)}, default_flow_style=True, width=10**6).strip()[1:-1]
+        lines.append(f"{text}  # {notes}" if notes else text)
+    return "\n".join(lines) + "\n"

@@ -7,7 +7,12 @@ for each datagram whether it goes through.
 
 from __future__ import annotations
 
+import typing
+
 import numpy as np
+
+if typing.TYPE_CHECKING:
+    from mobitasc.sim.faults import FaultsConfig
 
 
 class LinkFaultInjector:
@@ -17,6 +22,7 @@ class LinkFaultInjector:
     own stream after the world's and the :class:`FaultInjector`'s (spawn key 7), one draw per
     datagram: what the robot sends is lost alike in every run of a seed (one ``EgmRobot`` a cycle,
     its side records fixed by the simulation); what it receives, as far as UDP timing repeats.
+    ``config`` is the scenario's fault settings; only their link kinds are read.
     """
 
     def __init__(self, config: FaultsConfig, seed: int):
