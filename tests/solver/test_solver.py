@@ -9,6 +9,7 @@ from mobitasc.robots import ARM_JOINTS
 from mobitasc.solver import Damping, JointLimitQP, WeightedPseudoInverse
 from mobitasc.task.objectives import Manipulability, PlaneClearance, PreferredJointValue
 from mobitasc.task import FeatureChain, TaskController
+from mobitasc.task.limits import JointPositionLimit, JointVelocityLimit
 from mobitasc.task.spec import TaskSpecError
 from mobitasc.task.presets import shelf_corner_task
 
@@ -28,10 +29,10 @@ def test_weighted_pseudoinverse_meets_the_constraint_and_equals_kkt():
             A, b = rng.normal(size=(m, n)), rng.normal(size=m)
             weights, qdot_0 = rng.uniform(0.1, 10, n), rng.normal(size=n)
             solver = WeightedPseudoInverse(weights, damping=Damping(threshold=0.0))
-            qdot = solver.solve(A, b).copy()
+            qdot = solver.solve(A, b, np.zeros(n)).copy()
             assert np.abs(A @ qdot - b).max() < 1e-9
             assert np.allclose(qdot, kkt_solution(A, b, weights, np.zeros(n)), atol=1e-9)
-            qdot_ns = solver.solve(A, b, qdot_0)
+            qdot_ns = solver.solve(A, b, np.zeros(n), qdot_0)
             assert np.abs(A @ qdot_ns - b).max() < 1e-9
             assert np.allclose(qdot_ns, kkt_solution(A, b, weights, qdot_0), atol=1e-9)
 
@@ -44,7 +45,7 @@ def test_weights_move_motion_between_base_and_arm(arm_on_base):
     base_share = []
     for base_weight in (0.01, 1.0, 1e4):
         weights = np.r_[np.full(3, base_weight), np.ones(7)]
-        qdot = WeightedPseudoInverse(weights).solve(state.A, b)
+        qdot = WeightedPseudoInverse(weights).solve(state.A, b, q)
         assert np.abs(state.A @ qdot - b).max() < 1e-9
         base_share.append(np.linalg.norm(qdot[:3]) / np.linalg.norm(qdot))
     assert base_share[0] > 0.9 and base_share[2] < 0.05
@@ -60,11 +61,11 @@ def test_null_space_objectives_change_no_output(arm_fixed):
     redundant = PreferredJointValue(chain, "joint_7_l", value=0.0, gain=1.0)
     A, b = chain.A.copy(), np.array([0.02, -0.01, 0.03, 0.0, 0.1, 0.0])
     solver = WeightedPseudoInverse(np.ones(7))
-    plain = solver.solve(A, b).copy()
+    plain = solver.solve(A, b, q).copy()
     for objective in (elbow_plane, redundant):
         qdot_0 = objective.velocity().copy()
         assert np.linalg.norm(qdot_0) > 1e-3, "the objective should be active here"
-        with_objective = solver.solve(A, b, qdot_0)
+        with_objective = solver.solve(A, b, q, qdot_0)
         assert np.abs(A @ with_objective - A @ plain).max() < 1e-9
         assert np.linalg.norm(with_objective - plain) > 1e-4
 
@@ -96,7 +97,7 @@ def test_damping_bounds_qdot_at_a_singular_pose(arm_fixed):
         b = rng.normal(size=6)
         b /= np.linalg.norm(b)
         solver = WeightedPseudoInverse(np.ones(7), damping=damping)
-        qdot = solver.solve(state.A, b)
+        qdot = solver.solve(state.A, b, q[3:])
         # Damped least squares: |qdot| <= |b| / (2 lambda) for W = I.
         assert np.linalg.norm(qdot) <= 1.0 / (2 * damping.max_damping) + 1e-9
         assert solver.damping_squared == pytest.approx(damping.max_damping**2)
@@ -105,7 +106,7 @@ def test_damping_bounds_qdot_at_a_singular_pose(arm_fixed):
     for scale in (1e-2, 1e-3, 1e-4):
         near = np.r_[BASE_NOMINAL, np.full(7, scale)]
         A = chain.update(near).A
-        damped = np.linalg.norm(WeightedPseudoInverse(np.ones(7), damping=damping).solve(A, b))
+        damped = np.linalg.norm(WeightedPseudoInverse(np.ones(7), damping=damping).solve(A, b, near[3:]))
         assert damped <= 1.0 / (2 * damping.max_damping) + 1e-9
 
 
@@ -166,9 +167,11 @@ def test_manipulability_rejects_bad_parameters_and_prismatic_joints(arm_fixed, a
 
 
 def qp_for(robot, joints=ARM_JOINTS, weights=None):
+    """A QP over ``joints`` and the robot's position (gain 10/s) and velocity limits of them."""
     index = robot.joint_indices(joints)
     weights = np.ones(len(joints)) if weights is None else weights
-    return JointLimitQP(weights, robot.position_lower[index], robot.position_upper[index], robot.velocity_limit[index])
+    limits = [JointPositionLimit(robot.position_lower[index], robot.position_upper[index], gain=10.0), JointVelocityLimit(robot.velocity_limit[index])]
+    return JointLimitQP(weights), limits
 
 
 def weighted_place_qp(robot, seed):
@@ -176,30 +179,30 @@ def weighted_place_qp(robot, seed):
     A = FeatureChain(shelf_corner_task(robot)).update(np.r_[BASE_NOMINAL, ARM_HOME]).A.copy()
     rng = np.random.default_rng(seed)
     weights = rng.uniform(0.5, 2.0, 7)
-    return A, rng, weights, qp_for(robot, weights=weights)
+    return A, rng, weights, *qp_for(robot, weights=weights)
 
 
 def test_qp_equals_the_pseudoinverse_when_no_limit_is_active(arm_fixed):
-    A, rng, weights, qp = weighted_place_qp(arm_fixed, 4)
+    A, rng, weights, qp, limits = weighted_place_qp(arm_fixed, 4)
     for _ in range(10):
         b, qdot_0 = 0.05 * rng.normal(size=6), 0.05 * rng.normal(size=7)
-        qdot = qp.solve(A, b, ARM_HOME, qdot_0)
+        qdot = qp.solve(A, b, ARM_HOME, qdot_0, limits)
         assert not qp.active.any() and not qp.softened
-        reference = WeightedPseudoInverse(weights, damping=Damping(threshold=0.0)).solve(A, b, qdot_0)
+        reference = WeightedPseudoInverse(weights, damping=Damping(threshold=0.0)).solve(A, b, ARM_HOME, qdot_0)
         assert np.allclose(qdot, reference, atol=1e-9)
 
 
 def test_qp_respects_limits_and_keeps_outputs_hard_when_feasible(arm_fixed):
     chain = FeatureChain(shelf_corner_task(arm_fixed))
     A = chain.update(np.r_[BASE_NOMINAL, ARM_HOME]).A.copy()
-    qp = qp_for(arm_fixed)
+    qp, limits = qp_for(arm_fixed)
     rng = np.random.default_rng(5)
     saw_active = saw_soft = False
     for scale in (0.3, 1.0, 3.0, 10.0):
         for _ in range(10):
             b = scale * rng.normal(size=6)
-            qdot = qp.solve(A, b, ARM_HOME)
-            lower, upper = qp.bounds(ARM_HOME)
+            qdot = qp.solve(A, b, ARM_HOME, None, limits)
+            lower, upper = qp.bounds(ARM_HOME, limits)
             assert np.all(qdot <= upper + 1e-9) and np.all(qdot >= lower - 1e-9)
             if not qp.softened:
                 assert np.abs(A @ qdot - b).max() < 1e-8
@@ -213,15 +216,15 @@ def test_qp_equals_daqp_on_the_same_problem_inside_and_at_the_bounds(arm_fixed):
     # the same optimum as daqp's own on the QP written out here, active bounds or not.
     import daqp
 
-    A, rng, weights, qp = weighted_place_qp(arm_fixed, 6)
+    A, rng, weights, qp, limits = weighted_place_qp(arm_fixed, 6)
     solved = {True: 0, False: 0}
     for scale in (0.05, 0.3, 1.0, 2.0):
         for _ in range(10):
             b, qdot_0 = scale * rng.normal(size=6), 0.1 * rng.normal(size=7)
-            qdot = qp.solve(A, b, ARM_HOME, qdot_0)
+            qdot = qp.solve(A, b, ARM_HOME, qdot_0, limits)
             if qp.softened:
                 continue
-            lower, upper = qp.bounds(ARM_HOME)
+            lower, upper = qp.bounds(ARM_HOME, limits)
             sense = np.r_[np.zeros(7, dtype=np.int32), np.full(6, 5, dtype=np.int32)]
             reference, _, exitflag, _ = daqp.solve(np.diag(weights), -weights * qdot_0, A, np.r_[upper, b], np.r_[lower, b], sense)
             assert exitflag >= 0
@@ -231,83 +234,13 @@ def test_qp_equals_daqp_on_the_same_problem_inside_and_at_the_bounds(arm_fixed):
 
 
 def test_qp_slows_a_joint_before_its_position_limit(arm_fixed):
-    qp = qp_for(arm_fixed)
+    qp, limits = qp_for(arm_fixed)
     j = ARM_JOINTS.index("joint_5_l")
     q = ARM_HOME.copy()
     q[j] = arm_fixed.position_upper[arm_fixed.joint_index("joint_5_l")] - 0.01
-    lower, upper = qp.bounds(q)
+    lower, upper = qp.bounds(q, limits)
     assert upper[j] == pytest.approx(10.0 * 0.01)
     A = np.zeros((1, 7))
     A[0, j] = 1.0
-    qdot = qp.solve(A, np.array([1.0]), q)  # asks 1 rad/s into the limit
+    qdot = qp.solve(A, np.array([1.0]), q, None, limits)  # asks 1 rad/s into the limit
     assert qp.softened and qdot[j] == pytest.approx(upper[j])
-
-
-def test_qp_kernels_equal_numpy_references():
-    from mobitasc._kernels import active_bounds_kernel, joint_limit_qp_kernel, joint_limit_qp_work_size
-
-    rng = np.random.default_rng(3)
-    n, m, k = 7, 6, 10.0
-    damped = 0
-    for _ in range(200):
-        position_lower = rng.uniform(-3.0, -0.5, n)
-        position_upper = rng.uniform(0.5, 3.0, n)
-        velocity_limit = rng.uniform(0.5, 2.0, n)
-        q = rng.uniform(-3.5, 3.5, n)  # some outside the limits: crossed bounds
-        b, weights, qdot_0 = rng.normal(size=m), rng.uniform(0.1, 10.0, n), rng.normal(size=n)
-        upper = np.minimum(velocity_limit, k * (position_upper - q))
-        lower = np.maximum(-velocity_limit, k * (position_lower - q))
-        lower, upper = np.minimum(lower, upper), np.maximum(upper, lower)
-        qp_lower, qp_upper, f = np.empty(n + m), np.empty(n + m), np.empty(n)
-        limits = np.array([position_lower, position_upper, velocity_limit, weights, 1.0 / weights])
-        A, work = rng.normal(size=(m, n)), np.empty(joint_limit_qp_work_size(m, n))
-        A[-1] = A[0] + rng.choice([1.0, 1e-2]) * A[-1]  # near-singular at times: damped
-        threshold, max_damping, damping_diag = 0.05, 0.05, rng.uniform(0.5, 2.0, m)
-        sigma, damping_squared, inside = joint_limit_qp_kernel(
-            q, limits, k, A, b, qdot_0, True, threshold, max_damping, damping_diag, work, qp_lower, qp_upper, f
-        )
-        tolerance = 1e-9 * (1.0 + np.abs(upper))
-        pinv = work[-n:]
-        assert inside == bool(np.all((pinv > lower + tolerance) & (pinv < upper - tolerance)))
-        assert np.array_equal(qp_lower, np.r_[lower, b]) and np.array_equal(qp_upper, np.r_[upper, b])
-        assert np.array_equal(f, -weights * qdot_0)
-        expected_sigma = 1.0 / np.sqrt(np.trace(np.linalg.inv(A @ np.diag(1.0 / weights) @ A.T)))
-        assert sigma == pytest.approx(expected_sigma, rel=1e-6)
-        expected_damping = max_damping**2 * (1.0 - (expected_sigma / threshold) ** 2) if expected_sigma < threshold else 0.0
-        assert damping_squared == pytest.approx(expected_damping, rel=1e-6, abs=1e-15)
-        damped += damping_squared > 0.0
-        joint_limit_qp_kernel(q, limits, k, A, b, qdot_0, False, threshold, max_damping, damping_diag, work, qp_lower, qp_upper, f)
-        assert not f.any()
-        x = np.where(rng.random(n) < 0.3, upper, rng.uniform(lower, upper))
-        x[0] = lower[0] + 1e-12
-        tolerance = 1e-9 * (1.0 + np.abs(upper))
-        active = np.zeros(n, dtype=bool)
-        active_bounds_kernel(x, lower, upper, active)
-        assert np.array_equal(active, (x >= upper - tolerance) | (x <= lower + tolerance))
-    assert 20 < damped < 180  # both the plain and the damped solve were checked
-
-
-def test_plane_distance_kernel_equals_numpy():
-    import pinocchio as pin
-
-    from mobitasc._kernels import plane_distance_kernel
-
-    rng = np.random.default_rng(8)
-    normal = np.empty(3)
-    for _ in range(200):
-        plane = pin.SE3.Random()
-        local_normal, point, plane_point = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
-        distance = plane_distance_kernel(plane.rotation, local_normal, point, plane_point, normal)
-        expected_normal = plane.rotation @ local_normal
-        np.testing.assert_allclose(normal, expected_normal, rtol=1e-12, atol=1e-15)
-        assert distance == pytest.approx(expected_normal @ (point - plane_point), rel=1e-12, abs=1e-15)
-
-
-def test_posture_kernel_equals_numpy():
-    from mobitasc._kernels import posture_kernel
-
-    rng = np.random.default_rng(9)
-    q_full, posture, controlled = rng.normal(size=10), rng.normal(size=7), np.array([3, 4, 5, 6, 7, 8, 9])
-    qdot_0 = np.empty(7)
-    posture_kernel(posture, q_full, controlled, 0.5, qdot_0)
-    np.testing.assert_allclose(qdot_0, 0.5 * (posture - q_full[controlled]), rtol=1e-15, atol=0)

@@ -17,7 +17,8 @@ with K_i nonzero on PI rows only. The controller kinds are parameter sets of it:
 
 Forces F are the generalized force the environment applies to f2 along each output (N for
 translations, N m for rotations), so an impedance yields to it. Angular errors are wrapped.
-All rows update in one compiled step (:meth:`ConstraintBank.update`); switching a row's
+All rows update in one step (:meth:`ConstraintBank.update`; :func:`constraint_step` in numpy,
+the compiled kernel beside it runs); switching a row's
 controller resets that row's state: the integral restarts at zero and the velocity state starts
 from the current command, so the switch is bumpless.
 """
@@ -29,8 +30,9 @@ import math
 
 import numpy as np
 
-from mobitasc._kernels import constraint_kernel, track_kernel
-from mobitasc.task.spec import ROTATIONAL, TaskSpec, TaskSpecError
+from mobitasc.errors import TaskSpecError
+from mobitasc.jit import choose, compiled
+from mobitasc.task.spec import ROTATIONAL, TaskSpec
 
 
 def _require(condition: bool, field: str, value, allowed: str):
@@ -134,6 +136,66 @@ Constraint = VelocityConstraint | ImpedanceConstraint | ForceConstraint | PICons
 _M, _D, _K, _KI, _G, _FREF, _REF, _RATE = range(8)
 
 
+def constraint_step(params, y, force, dt, rotational, yd_dot, integral):
+    """One implicit step of the constraint law for every output, in place; references advance by their rate.
+
+        e = y - r (wrapped on rotational rows),  E += e dt,
+        yd_dot = (M yd_dot + dt (G (F - F_ref) + D r_dot - K e - K_i E)) / (M + dt D)
+    """
+    M, D, K, K_i, G, F_ref, r, r_dot = params.T
+    e = y - r
+    e[rotational] = (e[rotational] + math.pi) % (2.0 * math.pi) - math.pi
+    integral += e * dt
+    yd_dot[:] = (M * yd_dot + dt * (G * (force - F_ref) + D * r_dot - K * e - K_i * integral)) / (M + dt * D)
+    params[:, _REF] = r + r_dot * dt
+
+
+def track_references(params, positional, reference, rate):
+    """Reference and rate of the positional rows from ``reference``, ``rate``.
+
+    Returns False, writing nothing, unless both hold one finite value per row.
+    """
+    if reference.size != positional.size or rate.size != positional.size or not (np.all(np.isfinite(reference)) and np.all(np.isfinite(rate))):
+        return False
+    params[positional, _REF] = reference[positional]
+    params[positional, _RATE] = rate[positional]
+    return True
+
+
+def _constraint_loops(params, y, force, dt, rotational, yd_dot, integral):
+    """constraint_step in scalar loops, one compiled call."""
+    for i in range(y.size):
+        m, d, k, ki, g, fref, ref, rate = params[i, _M], params[i, _D], params[i, _K], params[i, _KI], params[i, _G], params[i, _FREF], params[i, _REF], params[i, _RATE]
+        e = y[i] - ref
+        if rotational[i]:
+            e = (e + math.pi) % (2.0 * math.pi) - math.pi
+        integral[i] += e * dt
+        num = m * yd_dot[i] + dt * (g * (force[i] - fref) + d * rate - k * e - ki * integral[i])
+        yd_dot[i] = num / (m + dt * d)
+        params[i, _REF] = ref + rate * dt
+
+
+def _track_loops(params, positional, reference, rate):
+    """track_references in scalar loops."""
+    m = positional.size
+    if reference.size != m or rate.size != m:
+        return False
+    for i in range(m):
+        if not (math.isfinite(reference[i]) and math.isfinite(rate[i])):
+            return False
+    for i in range(m):
+        if positional[i]:
+            params[i, _REF] = reference[i]
+            params[i, _RATE] = rate[i]
+    return True
+
+
+constraint_kernel = compiled(_constraint_loops)
+track_kernel = compiled(_track_loops)
+_constraint_step = choose(constraint_kernel, constraint_step)
+_track = choose(track_kernel, track_references)
+
+
 class ConstraintBank:
     """The constraint controllers of every output of a task, switchable at run time."""
 
@@ -143,6 +205,7 @@ class ConstraintBank:
         self.params = np.zeros((m, 8))
         self.params[:, _D] = 1.0  # every output starts as a zero-velocity constraint
         self.kinds: list[Constraint] = [VelocityConstraint()] * m
+        self.needs_force = False  # a ForceConstraint is on some output: update needs the force
         self.yd_dot = np.zeros(m)
         self.integral = np.zeros(m)
         self.rotational = np.array([name in ROTATIONAL for name in spec.outputs])
@@ -164,6 +227,7 @@ class ConstraintBank:
         value = self._y[index] if y is None else float(y)
         self.params[index] = constraint.row(value)
         self.kinds[index] = constraint
+        self.needs_force = any(isinstance(kind, ForceConstraint) for kind in self.kinds)  # read every cycle: kept, not searched
         self._positional[index] = isinstance(constraint, (ImpedanceConstraint, PIConstraint))
         self.integral[index] = 0.0
         if isinstance(constraint, VelocityConstraint):
@@ -183,7 +247,7 @@ class ConstraintBank:
         ``reference`` and ``rate`` hold one value per output; outputs under velocity or force
         control keep theirs. Nothing is reset.
         """
-        if not track_kernel(self.params, self._positional, reference, rate):
+        if not _track(self.params, self._positional, reference, rate):
             raise TaskSpecError(f"reference: {reference!r}, rate {rate!r} must be {self._positional.size} finite values each")
 
     def reset(self) -> None:
@@ -197,5 +261,5 @@ class ConstraintBank:
         References with a rate advance with it, so a moving reference needs no per-cycle call.
         """
         self._y[:] = y
-        constraint_kernel(self.params, y, self._no_force if force is None else force, dt, self.rotational, self.yd_dot, self.integral)
+        _constraint_step(self.params, y, self._no_force if force is None else force, dt, self.rotational, self.yd_dot, self.integral)
         return self.yd_dot

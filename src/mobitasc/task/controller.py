@@ -4,21 +4,26 @@ Each cycle (:meth:`TaskController.step`):
 1. the chain evaluates chi_f, y, A and B at the joint positions q and the estimated chi_u;
 2. the constraint controllers turn y (and the measured forces) into yd_dot;
 3. the feed-forward adds B chi_u_dot, the motion of the uncertainty coordinates (the base);
-4. the solver finds qdot with A qdot = yd_dot + B chi_u_dot, using the redundancy for the
-   secondary objectives.
+4. the solver (any :class:`~mobitasc.solver.Solver`) finds qdot with A qdot = yd_dot + B chi_u_dot,
+   using the redundancy for the secondary objectives, within the limits' velocity bounds.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
+from mobitasc.errors import TaskSpecError
+from mobitasc.solver.protocol import Solver
 from mobitasc.solver.qp import JointLimitQP
 from mobitasc.solver.wpinv import Damping, WeightedPseudoInverse
 from mobitasc.task.chain import FeatureChain
 from mobitasc.task.constraints import Constraint, ConstraintBank
-from mobitasc.task.spec import TaskSpec, TaskSpecError
+from mobitasc.task.limits import JointPositionLimit, JointVelocityLimit
+from mobitasc.task.objectives import Objective
+from mobitasc.task.spec import TaskSpec
 
 SOLVERS = ("pseudoinverse", "qp")
 
@@ -33,49 +38,63 @@ class CycleResult(NamedTuple):
 
 
 class TaskController:
-    """Runs a :class:`TaskSpec` with switchable constraint controllers and a solver."""
+    """Runs a :class:`TaskSpec` with switchable constraint controllers and a solver.
+
+    ``solver`` is "pseudoinverse", "qp" (built from the spec's weights) or any object satisfying
+    :class:`~mobitasc.solver.Solver`. ``limits`` are the controlled joints' position limits
+    (rate ``qp_position_gain``) and velocity limits from the robot; a solver without bounds ignores them.
+    """
 
     def __init__(
         self,
         spec: TaskSpec,
         constraints: dict[str | int, Constraint] | None = None,
-        solver: str = "pseudoinverse",
+        solver: str | Solver = "pseudoinverse",
         damping: Damping = Damping(),
         feedforward: bool = True,
         qp_position_gain: float = 10.0,
     ):
-        if solver not in SOLVERS:
-            raise TaskSpecError(f"solver: unknown solver {solver!r}; allowed: {', '.join(SOLVERS)}")
         self.spec = spec
         self.chain = FeatureChain(spec)
         self.constraints = ConstraintBank(spec, constraints)
         self.feedforward = feedforward
-        self.objectives: list = []
-        self.solver_name = solver
+        self.objectives: list[Objective] = []
         robot = spec.robot
         controlled = self.chain.controlled
+        self.limits = [
+            JointPositionLimit(robot.position_lower[controlled], robot.position_upper[controlled], gain=qp_position_gain),
+            JointVelocityLimit(robot.velocity_limit[controlled]),
+        ]
         if solver == "qp":
-            self.solver = JointLimitQP(
-                spec.joint_weights,
-                robot.position_lower[controlled],
-                robot.position_upper[controlled],
-                robot.velocity_limit[controlled],
-                output_weights=spec.output_weights,
-                position_gain=qp_position_gain,
-                damping=damping,
-            )
-        else:
+            self.solver = JointLimitQP(spec.joint_weights, output_weights=spec.output_weights, damping=damping)
+        elif solver == "pseudoinverse":
             self.solver = WeightedPseudoInverse(spec.joint_weights, spec.output_weights, damping)
+        elif isinstance(solver, Solver):
+            self.solver = solver
+        else:
+            raise TaskSpecError(f"solver: unknown solver {solver!r}; allowed: {', '.join(SOLVERS)} or a Solver (solve(A, b, q, qdot_0, limits), softened)")
+        self._q_shape = (len(controlled),)
+        self._chi_u_shape = (len(spec.uncertain_joints),)
+        self._output_shape = (len(spec.outputs),)
         self._b = np.zeros(len(spec.outputs))
         self._feedforward = np.zeros(len(spec.outputs))  # B chi_u_dot
         self._qdot_0 = np.zeros(len(controlled))
-        self._no_motion = np.zeros(len(spec.uncertain_joints))
 
-    def add_objective(self, objective) -> None:
+    def add_objective(self, objective: Objective) -> None:
         """Add a null-space objective (see :mod:`mobitasc.task.objectives`) built on ``self.chain``."""
-        if getattr(objective, "chain", None) is not self.chain:
+        if not isinstance(objective, Objective):
+            raise TaskSpecError(f"objective: {objective!r} is not an Objective (needs velocity() and chain)")
+        if objective.chain is not self.chain:
             raise TaskSpecError("objective: must be built on this controller's chain (controller.chain)")
         self.objectives.append(objective)
+
+    def _check(self, name: str, value, shape: tuple[int, ...], what: str) -> None:
+        """Raise naming ``name`` unless ``value`` is a finite array of ``shape`` (the slow path of step's checks)."""
+        given = np.shape(value)
+        if given != shape:
+            raise TaskSpecError(f"{name}: expected {shape[0]} {what}, got shape {given}")
+        if not np.all(np.isfinite(value)):
+            raise TaskSpecError(f"{name}: expected {shape[0]} finite {what}, got {np.asarray(value)!r}")
 
     def step(
         self,
@@ -93,8 +112,33 @@ class TaskController:
             chi_u_dot: their rates, for the feed-forward (zero when None).
             force: generalized force on f2 along each output (spec.outputs order), or None.
             dt: control period, s.
+
+        Raises:
+            TaskSpecError: an argument of the wrong size or not finite, or no force while a
+                ForceConstraint is on.
         """
-        state = self.chain.update(self.chain.full_configuration(q, chi_u))
+        # Cheap checks first (the cycle is ~25 us): shapes, then one dot product per vector,
+        # which is finite exactly when every entry is (short of overflow); _check then names the fault.
+        q = np.asarray(q)
+        if q.shape != self._q_shape:
+            self._check("q", q, self._q_shape, "controlled joint positions")
+        if chi_u is None:
+            if self._chi_u_shape[0]:
+                raise TaskSpecError(f"chi_u: expected {self._chi_u_shape[0]} uncertainty coordinates ({', '.join(self.spec.uncertain_joints)}), got None")
+        elif np.shape(chi_u) != self._chi_u_shape:
+            self._check("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates")
+        if chi_u_dot is not None and (np.shape(chi_u_dot) != self._chi_u_shape or not math.isfinite(np.dot(chi_u_dot, chi_u_dot))):
+            self._check("chi_u_dot", chi_u_dot, self._chi_u_shape, "uncertainty coordinate rates")
+        if force is None:
+            if self.constraints.needs_force:
+                raise TaskSpecError("force: expected one force per output, got None while a ForceConstraint is on")
+        elif np.shape(force) != self._output_shape or not math.isfinite(np.dot(force, force)):
+            self._check("force", force, self._output_shape, "forces along the outputs")
+        q_full = self.chain.full_configuration(q, chi_u)
+        if not math.isfinite(np.dot(q_full, q_full)):
+            self._check("q", q, self._q_shape, "controlled joint positions")
+            self._check("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates")
+        state = self.chain.update(q_full)
         yd_dot = self.constraints.update(state.y, force, dt)
         b = self._b
         if self.feedforward and chi_u_dot is not None and state.B.shape[1]:
@@ -107,8 +151,5 @@ class TaskController:
             qdot_0[:] = 0.0
             for objective in self.objectives:
                 qdot_0 += objective.velocity()
-        if self.solver_name == "qp":
-            qdot = self.solver.solve(state.A, b, q, qdot_0)
-        else:
-            qdot = self.solver.solve(state.A, b, qdot_0)
+        qdot = self.solver.solve(state.A, b, q, qdot_0, self.limits)
         return CycleResult(qdot, yd_dot, b, state.y)
