@@ -22,7 +22,7 @@ SHORT = ["cans.count=1", "time_limit=5"]  # up to the transport: every topic has
 
 def _read_back(out) -> tuple[dict, dict]:
     """Messages per topic in the run's bag, read with the mcap reader (decoded) and with rosbags, in time order."""
-    with open(out / BAG / f"{BAG}_0.mcap", "rb") as f:
+    with open(out / BAG / f"{BAG}.mcap", "rb") as f:
         reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
         messages = [(channel.topic, message.log_time) for _, channel, message, _ in reader.iter_decoded_messages()]
     with AnyReader([out / BAG]) as reader:

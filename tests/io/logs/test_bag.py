@@ -96,7 +96,7 @@ def _check_values(topic: str, msg, expected) -> None:
 
 def test_reads_back_with_mcap(tmp_path):
     written = _write_log(tmp_path / "run")
-    mcap_file = tmp_path / "run" / "run_0.mcap"
+    mcap_file = tmp_path / "run" / "run.mcap"
     seen = {topic: [] for topic in TOPICS}
     with open(mcap_file, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -114,11 +114,11 @@ def test_reads_back_with_mcap(tmp_path):
 
 
 def test_cdr_bytes_match_the_mcap_ros2_encoder(tmp_path):
-    """The writer's own CDR encoding is byte for byte what mcap_ros2's generic encoder makes."""
+    """The CDR bytes in the bag (rosbags' serializer) are byte for byte what mcap_ros2's generic encoder makes."""
     _write_log(tmp_path / "run")
     encoders = {}
     checked = Counter()
-    with open(tmp_path / "run" / "run_0.mcap", "rb") as f:
+    with open(tmp_path / "run" / "run.mcap", "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for schema, channel, message, msg in reader.iter_decoded_messages():
             if schema.id not in encoders:
@@ -146,7 +146,7 @@ def test_reads_back_with_rosbags_as_a_rosbag2_directory(tmp_path):
 
 def test_bare_mcap_file_reads_with_rosbags(tmp_path):
     _write_log(tmp_path / "run")
-    with Rosbag2Reader(tmp_path / "run" / "run_0.mcap") as reader:
+    with Rosbag2Reader(tmp_path / "run" / "run.mcap") as reader:
         counts = Counter(c.topic for c, _, _ in reader.messages())
     assert dict(counts) == COUNTS
 
