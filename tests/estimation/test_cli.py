@@ -7,7 +7,7 @@ import pytest
 
 from mobitasc.cli import main as mobitasc
 from mobitasc.estimation import EST_COLUMNS, EstimatorConfig, EstimatorStats, estimate_log
-from mobitasc.io.logs.sensor_log import LogFormatError, read_log, write_log
+from mobitasc.io.logs.sensor_log import LogFormatError, read_log, write_sensor_log
 from mobitasc.estimation.synthetic import simulate
 
 HEADER = "sensor,t_capture,t_arrival,a,b,c\n"
@@ -20,7 +20,7 @@ def log():
 
 def test_log_round_trip(tmp_path, log):
     path = tmp_path / "log.csv"
-    write_log(path, log.measurements)
+    write_sensor_log(path, log.measurements)
     back = read_log(path)
     assert [(m.sensor, m.t_capture, m.t_arrival) for m in back] == [
         (m.sensor, m.t_capture, m.t_arrival) for m in log.measurements
@@ -55,7 +55,7 @@ def test_bad_header(tmp_path):
 
 def test_estimate_command_writes_one_row_per_imu_sample(tmp_path, log, capsys):
     log_path, est_path = tmp_path / "log.csv", tmp_path / "est.csv"
-    write_log(log_path, log.measurements)
+    write_sensor_log(log_path, log.measurements)
     config_path = tmp_path / "noise.yaml"
     config_path.write_text("sigma_camera_p: 0.006\n")
     code = mobitasc(
@@ -102,7 +102,7 @@ def test_estimate_command_reports_bad_input(tmp_path, capsys):
 
 def test_non_finite_values_in_a_log_are_counted_not_fatal(tmp_path, log, capsys):
     path = tmp_path / "log.csv"
-    write_log(path, log.measurements)
+    write_sensor_log(path, log.measurements)
     lines = path.read_text().splitlines()
     camera_line = next(i for i, line in enumerate(lines) if line.startswith("camera"))
     fields = lines[camera_line].split(",")

@@ -6,7 +6,8 @@ from mobitasc.sim.base_drive import (
     StartPoseConfig,
     WheelKinematics,
 )
-from mobitasc.sim.export import export_episode, write_sensor_log, write_truth
+from mobitasc.io.logs.sensor_log import write_sensor_log
+from mobitasc.sim.export import export_episode, write_truth
 from mobitasc.sim.paths import (
     BasePath,
     CirclePath,

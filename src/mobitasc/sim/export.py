@@ -1,12 +1,5 @@
-"""The world's sensor stream in the ``mobitasc estimate`` log format, with the truth beside it.
+"""The world's sensor stream as a sensor log (LOG.csv, :mod:`mobitasc.io.logs.sensor_log`), with the truth beside it.
 
-LOG.csv: header ``sensor,t_capture,t_arrival,a,b,c``, rows in arrival order::
-
-    imu,tc,ta,ax,ay,wz        body-frame acceleration m/s^2, gyro yaw rate rad/s
-    wheel,tc,ta,vx,vy,wz      body-frame velocity m/s, yaw rate rad/s
-    camera,tc,ta,x,y,psi      world position m, yaw rad
-
-(F/T readings are not part of the estimator's log and are left out.)
 TRUTH.csv: header ``t,x,y,psi,vx,vy,wz,ax,ay,alpha``: the base's true pose, velocity and
 acceleration in the world frame, at the world's ``truth_rate``. Numbers are written with ``repr``
 so they read back bit for bit.
@@ -18,27 +11,9 @@ import csv
 import pathlib
 
 from mobitasc.errors import SimConfigError
-from mobitasc.interface import Measurement
+from mobitasc.io.logs.sensor_log import write_sensor_log
 
-LOG_COLUMNS = ("sensor", "t_capture", "t_arrival", "a", "b", "c")
-LOG_SENSORS = ("imu", "wheel", "camera")
 TRUTH_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "ax", "ay", "alpha")
-
-
-def write_sensor_log(path: str | pathlib.Path, measurements: list[Measurement]) -> int:
-    """Write the base sensors' measurements (given in arrival order); returns the rows written."""
-    rows = 0
-    with pathlib.Path(path).open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(LOG_COLUMNS)
-        for m in measurements:
-            if m.sensor in LOG_SENSORS:
-                writer.writerow(
-                    [m.sensor, repr(float(m.t_capture)), repr(float(m.t_arrival))]
-                    + [repr(float(v)) for v in m.values]
-                )
-                rows += 1
-    return rows
 
 
 def write_truth(path: str | pathlib.Path, rows) -> int:

@@ -1,12 +1,14 @@
-"""Sensor logs (LOG.csv) in and estimates (EST.csv) out.
+"""The sensor log (LOG.csv), written by the simulator and read by ``mobitasc estimate``; estimates (EST.csv) out.
 
-LOG.csv: header ``sensor,t_capture,t_arrival,a,b,c``; one row per measurement, in arrival order::
+LOG.csv: header ``sensor,t_capture,t_arrival,a,b,c`` (``LOG_COLUMNS``); one row per measurement,
+in arrival order::
 
     imu,t_capture,t_arrival,ax,ay,wz        body-frame acceleration m/s^2, gyro yaw rate rad/s
     wheel,t_capture,t_arrival,vx,vy,wz      body-frame velocity m/s, yaw rate rad/s
     camera,t_capture,t_arrival,x,y,psi      world position m, yaw rad
 
-Times are in seconds on one clock. A row that cannot be read raises :class:`LogFormatError` with
+Times are in seconds on one clock. Only the estimator's sensors are logged (F/T readings are
+left out). Numbers are written with ``repr`` so they read back bit for bit. A row that cannot be read raises :class:`LogFormatError` with
 its line number. Non-finite *values* (nan, inf) are read as such: the estimator rejects and counts
 them, as it would on the robot. EST.csv: header ``t,x,y,psi,vx,vy,wz,sx,sy,spsi``.
 """
@@ -70,15 +72,19 @@ def read_log(path: str | pathlib.Path) -> list[Measurement]:
     return measurements
 
 
-def write_log(path: str | pathlib.Path, measurements) -> None:
-    """Write measurements (in arrival order) as a LOG.csv."""
+def write_sensor_log(path: str | pathlib.Path, measurements) -> int:
+    """Write the estimator's sensors' measurements (given in arrival order) as a LOG.csv; returns the rows written."""
+    rows = 0
     with pathlib.Path(path).open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(LOG_COLUMNS)
         for m in measurements:
-            writer.writerow(
-                [m.sensor, repr(float(m.t_capture)), repr(float(m.t_arrival))] + [repr(float(v)) for v in m.values]
-            )
+            if m.sensor in SENSOR_NAMES:
+                writer.writerow(
+                    [m.sensor, repr(float(m.t_capture)), repr(float(m.t_arrival))] + [repr(float(v)) for v in m.values]
+                )
+                rows += 1
+    return rows
 
 
 def write_estimates(path: str | pathlib.Path, rows) -> None:
