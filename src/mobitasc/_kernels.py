@@ -4,7 +4,7 @@ A control cycle is a few hundred flops on 6x10 matrices; done as numpy calls it 
 interpreter overhead per call, which dominated the cycle (about 30 us). Each kernel here is one
 call instead of 10-20, with as few arguments as it can (each array argument costs ~0.1 us to
 unbox: buffers are packed and their users keep views). They are private: the modules that own the
-mathematics (task.chain, task.constraints, solver.*, estimation.ekf, scenarios.pick_place) document
+mathematics (task.chain, task.constraints, solver.*, scenarios.pick_place) document
 it and call them. ``cache=True`` keeps the compiled code between processes.
 """
 
@@ -339,92 +339,6 @@ def active_bounds_kernel(x, lower, upper, active):
     for i in range(active.size):
         tolerance = _bound_tolerance(upper[i])
         active[i] = x[i] >= upper[i] - tolerance or x[i] <= lower[i] + tolerance
-
-
-# The base-pose EKF (estimation.ekf). Its products stay np.dot, which numba maps to the same BLAS
-# routines numpy calls, so the kernels reproduce the numpy code bit for bit.
-
-
-@njit(cache=True)
-def transition_kernel(dt, stack, out):
-    """F(dt) = stack[0] + dt stack[1] + dt^2 stack[2] into out (n x n); see estimation.model.
-
-    Every entry has one nonzero term at most, so the sum is exact in any order.
-    """
-    n = out.shape[0]
-    d2 = dt * dt
-    for i in range(n):
-        for j in range(n):
-            k = i * n + j
-            out[i, j] = stack[0, k] + dt * stack[1, k] + d2 * stack[2, k]
-
-
-@njit(cache=True)
-def noise_kernel(dt, stack, out):
-    """Q(dt) = sum_p dt^(p+1) stack[p] into out (n x n), like transition_kernel."""
-    n = out.shape[0]
-    d2 = dt * dt
-    d3, d4 = d2 * dt, d2 * d2
-    d5 = d4 * dt
-    for i in range(n):
-        for j in range(n):
-            k = i * n + j
-            out[i, j] = dt * stack[0, k] + d2 * stack[1, k] + d3 * stack[2, k] + d4 * stack[3, k] + d5 * stack[4, k]
-
-
-@njit(cache=True)
-def ekf_predict_kernel(dt, f_stack, q_stack, psi, x0, P0, F, Q, scratch, x1, P1):
-    """x1 = F x0 (yaw state ``psi`` wrapped to [-pi, pi] when outside), P1 = F P0 F' + Q."""
-    transition_kernel(dt, f_stack, F)
-    np.dot(F, x0, x1)
-    yaw = x1[psi]
-    if yaw > math.pi or yaw < -math.pi:
-        x1[psi] = (yaw + math.pi) % (2.0 * math.pi) - math.pi
-    np.dot(F, P0, scratch)
-    np.dot(scratch, F.T, P1)
-    noise_kernel(dt, q_stack, Q)
-    n = P1.shape[0]
-    for i in range(n):
-        for j in range(n):
-            P1[i, j] += Q[i, j]
-
-
-@njit(cache=True)
-def ekf_update_kernel(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch):
-    """EkfCore.innovation then EkfCore.apply for residual r, H' and noise variances n0..n2.
-
-    Returns (d2, applied): the Mahalanobis distance^2 (inf if S is singular) and whether the
-    correction was applied (d2 <= gate).
-    """
-    np.dot(P, jacobian_t, pht)
-    np.dot(jacobian_t.T, pht, s)
-    a, b, c, d, e, f = s[0, 0] + n0, s[0, 1], s[0, 2], s[1, 1] + n1, s[1, 2], s[2, 2] + n2
-    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * c00 + b * c01 + c * c02
-    if not det > 0.0:
-        return math.inf, False
-    k = 1.0 / det
-    s_inv = np.empty((3, 3))
-    s_inv[0, 0], s_inv[0, 1], s_inv[0, 2] = c00 * k, c01 * k, c02 * k
-    s_inv[1, 0], s_inv[1, 1], s_inv[1, 2] = c01 * k, c11 * k, c12 * k
-    s_inv[2, 0], s_inv[2, 1], s_inv[2, 2] = c02 * k, c12 * k, c22 * k
-    w = np.empty(3)
-    for i in range(3):
-        w[i] = s_inv[i, 0] * r0 + s_inv[i, 1] * r1 + s_inv[i, 2] * r2
-    d2 = r0 * w[0] + r1 * w[1] + r2 * w[2]
-    if d2 > gate:
-        return d2, False
-    dx = np.dot(pht, w)
-    for i in range(x.size):
-        x[i] += dx[i]
-    np.dot(pht, s_inv, gain)
-    np.dot(gain, pht.T, scratch)
-    n = P.shape[0]
-    for i in range(n):
-        for j in range(n):
-            P[i, j] -= scratch[i, j]
-    return d2, True
 
 
 @njit(cache=True)

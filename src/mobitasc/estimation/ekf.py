@@ -2,8 +2,10 @@
 
 The history buffer (:mod:`mobitasc.estimation.oosm`) holds every posterior; the core reads one
 slot and writes the next into preallocated scratch. :meth:`EkfCore.predict` is one compiled kernel
-and :meth:`EkfCore.update` the model's residual plus one (:mod:`mobitasc._kernels`), doing the
-same BLAS products as :meth:`EkfCore.innovation` and :meth:`EkfCore.apply`, which Al1 uses.
+and :meth:`EkfCore.update` the model's residual plus one, doing the same BLAS products as
+:meth:`EkfCore.innovation` and :meth:`EkfCore.apply`, which Al1 uses. Each kernel stands beside
+its numpy definition, written as the equations (:mod:`mobitasc.jit`); the kernels' products stay
+``np.dot``, which numba maps to the BLAS routines numpy calls.
 Every measurement has three components, so S is 3x3 and is inverted in closed form (cofactors),
 which is cheaper than any LAPACK call at this size.
 """
@@ -15,9 +17,107 @@ import math
 import numpy as np
 from scipy import stats
 
-from mobitasc._kernels import ekf_predict_kernel, ekf_update_kernel
 from mobitasc.estimation.config import EstimatorConfig
-from mobitasc.estimation.model import N_STATES, PSI, Discretization, PlanarBaseModel, measurement_noise
+from mobitasc.estimation.model import (
+    N_STATES,
+    PSI,
+    Discretization,
+    PlanarBaseModel,
+    measurement_noise,
+    noise_kernel,
+    noise_matrix,
+    transition_kernel,
+    transition_matrix,
+)
+from mobitasc.jit import choose, compiled
+
+
+def ekf_predict(dt, f_stack, q_stack, psi, x0, P0, F, Q, scratch, x1, P1) -> None:
+    """x1 = F x0 (yaw state ``psi`` wrapped to [-pi, pi] when outside), P1 = F P0 F' + Q, F and Q over dt."""
+    transition_matrix(dt, f_stack, F)
+    noise_matrix(dt, q_stack, Q)
+    x1[:] = F @ x0
+    if not -math.pi <= x1[psi] <= math.pi:
+        x1[psi] = (x1[psi] + math.pi) % (2.0 * math.pi) - math.pi
+    P1[:] = F @ P0 @ F.T + Q
+
+
+def _ekf_predict_loops(dt, f_stack, q_stack, psi, x0, P0, F, Q, scratch, x1, P1):
+    """ekf_predict in one call: F P0 into ``scratch``, then (F P0) F' and + Q in place."""
+    transition_kernel(dt, f_stack, F)
+    np.dot(F, x0, x1)
+    yaw = x1[psi]
+    if yaw > math.pi or yaw < -math.pi:
+        x1[psi] = (yaw + math.pi) % (2.0 * math.pi) - math.pi
+    np.dot(F, P0, scratch)
+    np.dot(scratch, F.T, P1)
+    noise_kernel(dt, q_stack, Q)
+    n = P1.shape[0]
+    for i in range(n):
+        for j in range(n):
+            P1[i, j] += Q[i, j]
+
+
+def ekf_update(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch) -> tuple[float, bool]:
+    """Correct (x, P) in place by residual r with H' = ``jacobian_t`` and noise R = diag(n0, n1, n2).
+
+    S = H P H' + R, d2 = r' S^-1 r; gated (nothing applied, (d2, False)) if d2 > gate, and
+    (inf, False) if S is not positive definite; otherwise K = P H' S^-1, x += K r, P -= K S K'.
+    P H' is left in ``pht``, H P H' in ``s`` and K in ``gain``.
+    """
+    r = np.array([r0, r1, r2])
+    pht[:] = P @ jacobian_t
+    s[:] = jacobian_t.T @ pht
+    S = s + np.diag([n0, n1, n2])
+    if not np.linalg.det(S) > 0.0:
+        return math.inf, False
+    S_inv = np.linalg.inv(S)
+    d2 = float(r @ S_inv @ r)
+    if d2 > gate:
+        return d2, False
+    gain[:] = pht @ S_inv
+    x += gain @ r
+    P -= gain @ S @ gain.T
+    return d2, True
+
+
+def _ekf_update_loops(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch):
+    """ekf_update in one call: S inverted by cofactors, and P -= (P H' S^-1)(P H')', equal to K S K'."""
+    np.dot(P, jacobian_t, pht)
+    np.dot(jacobian_t.T, pht, s)
+    a, b, c, d, e, f = s[0, 0] + n0, s[0, 1], s[0, 2], s[1, 1] + n1, s[1, 2], s[2, 2] + n2
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    if not det > 0.0:
+        return math.inf, False
+    k = 1.0 / det
+    s_inv = np.empty((3, 3))
+    s_inv[0, 0], s_inv[0, 1], s_inv[0, 2] = c00 * k, c01 * k, c02 * k
+    s_inv[1, 0], s_inv[1, 1], s_inv[1, 2] = c01 * k, c11 * k, c12 * k
+    s_inv[2, 0], s_inv[2, 1], s_inv[2, 2] = c02 * k, c12 * k, c22 * k
+    w = np.empty(3)
+    for i in range(3):
+        w[i] = s_inv[i, 0] * r0 + s_inv[i, 1] * r1 + s_inv[i, 2] * r2
+    d2 = r0 * w[0] + r1 * w[1] + r2 * w[2]
+    if d2 > gate:
+        return d2, False
+    dx = np.dot(pht, w)
+    for i in range(x.size):
+        x[i] += dx[i]
+    np.dot(pht, s_inv, gain)
+    np.dot(gain, pht.T, scratch)
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
+            P[i, j] -= scratch[i, j]
+    return d2, True
+
+
+ekf_predict_kernel = compiled(_ekf_predict_loops)
+ekf_update_kernel = compiled(_ekf_update_loops)
+_predict = choose(ekf_predict_kernel, ekf_predict)
+_update = choose(ekf_update_kernel, ekf_update)
 
 
 def gate_threshold(probability: float, dof: int = 3) -> float:
@@ -49,7 +149,7 @@ class EkfCore:
         """(x1, P1) = (F x0, F P0 F' + Q) over dt >= 0; x1, P1 may not alias x0, P0."""
         # The kernel keeps the yaw state bounded; every yaw residual is wrapped, so this changes nothing else.
         disc = self.discretization
-        ekf_predict_kernel(dt, disc.transition_stack, disc.noise_stack, PSI, x0, P0, self.F, self.Q, self._nn, x1, P1)
+        _predict(dt, disc.transition_stack, disc.noise_stack, PSI, x0, P0, self.F, self.Q, self._nn, x1, P1)
 
     def innovation(self, code: int, x: np.ndarray, P: np.ndarray, z) -> tuple[list, np.ndarray, list]:
         """Residual r, H' and S^-1 (as nested lists) of a measurement at (x, P); P H' is left in ``pht``."""
@@ -78,7 +178,7 @@ class EkfCore:
         # innovation and apply in one kernel call.
         (r0, r1, r2), jacobian_t = self.model.residual(code, x, z)
         n0, n1, n2 = self.noise_variances[code]
-        d2, applied = ekf_update_kernel(
+        d2, applied = _update(
             r0, r1, r2, jacobian_t, n0, n1, n2, self.gate if gate else math.inf,
             x, P, self.pht, self.s, self._gain, self._nn,
         )

@@ -31,8 +31,8 @@ import math
 
 import numpy as np
 
-from mobitasc._kernels import noise_kernel, transition_kernel
 from mobitasc.estimation.config import EstimatorConfig
+from mobitasc.jit import choose, compiled
 from mobitasc.spatial import wrap_angle
 
 N_STATES = 11
@@ -86,6 +86,47 @@ def _noise_stack(config: EstimatorConfig) -> np.ndarray:
     return stack.reshape(5, -1)
 
 
+def transition_matrix(dt: float, stack: np.ndarray, out: np.ndarray) -> None:
+    """F(dt) = F_0 + dt F_1 + dt^2 F_2 into ``out`` (n x n), the F_p being ``stack``'s rows."""
+    n = out.shape[0]
+    out[:] = (stack[0] + dt * stack[1] + dt * dt * stack[2]).reshape(n, n)
+
+
+def _transition_loops(dt, stack, out):
+    """transition_matrix entry by entry; each entry has one nonzero term at most, so the sum is exact in any order."""
+    n = out.shape[0]
+    d2 = dt * dt
+    for i in range(n):
+        for j in range(n):
+            k = i * n + j
+            out[i, j] = stack[0, k] + dt * stack[1, k] + d2 * stack[2, k]
+
+
+def noise_matrix(dt: float, stack: np.ndarray, out: np.ndarray) -> None:
+    """Q(dt) = dt Q_1 + dt^2 Q_2 + ... + dt^5 Q_5 into ``out`` (n x n), the Q_p being ``stack``'s rows."""
+    n = out.shape[0]
+    d2 = dt * dt
+    powers = np.array([dt, d2, d2 * dt, d2 * d2, d2 * d2 * dt])  # the products the kernel forms
+    out[:] = (powers @ stack).reshape(n, n)
+
+
+def _noise_loops(dt, stack, out):
+    """noise_matrix entry by entry, for the five powers of :func:`_noise_stack`."""
+    n = out.shape[0]
+    d2 = dt * dt
+    d3, d4 = d2 * dt, d2 * d2
+    d5 = d4 * dt
+    for i in range(n):
+        for j in range(n):
+            k = i * n + j
+            out[i, j] = dt * stack[0, k] + d2 * stack[1, k] + d3 * stack[2, k] + d4 * stack[3, k] + d5 * stack[4, k]
+
+
+transition_kernel = compiled(_transition_loops)
+noise_kernel = compiled(_noise_loops)
+_transition = choose(transition_kernel, transition_matrix)
+_noise = choose(noise_kernel, noise_matrix)
+
 _F_STACK = _transition_stack()
 
 
@@ -98,12 +139,12 @@ class Discretization:
 
     def transition(self, dt: float, out: np.ndarray) -> np.ndarray:
         """F(dt) into ``out`` (11x11, C-contiguous); dt may be negative (F(-dt) = F(dt)^-1)."""
-        transition_kernel(dt, _F_STACK, out)
+        _transition(dt, _F_STACK, out)
         return out
 
     def noise(self, dt: float, out: np.ndarray) -> np.ndarray:
         """Q(dt) into ``out`` (11x11, C-contiguous), for dt >= 0."""
-        noise_kernel(dt, self.noise_stack, out)
+        _noise(dt, self.noise_stack, out)
         return out
 
 
