@@ -110,21 +110,25 @@ def test_config_defaults_and_errors(tmp_path):
     assert EstimatorConfig().history_s == 1.5
     with pytest.raises(ConfigError, match="unknown estimator config key 'q_jerk'"):
         EstimatorConfig.from_dict({"q_jerk": 1.0})
-    with pytest.raises(ConfigError, match=r"'sigma_accel' must be in \(0, inf\), got -1"):
+    with pytest.raises(ConfigError, match=r"^estimator.sigma_accel: -1.0 is not allowed; expected a number in \(0, inf\) m/s\^2$"):
         EstimatorConfig(sigma_accel=-1.0)
-    with pytest.raises(ConfigError, match=r"'gate_probability' must be in \(0, 1\], got 1.5"):
+    with pytest.raises(ConfigError, match=r"^estimator.gate_probability: 1.5 is not allowed; expected a number in \(0, 1\]$"):
         EstimatorConfig(gate_probability=1.5)
-    with pytest.raises(ConfigError, match="'q_a' must be a number"):
+    with pytest.raises(ConfigError, match=r"estimator.q_a: 'big' is not allowed; expected a number in \(0, inf\)"):
         EstimatorConfig.from_dict({"q_a": "big"})
-    with pytest.raises(ConfigError, match="'history_s'"):
+    with pytest.raises(ConfigError, match=r"estimator.history_s: nan is not allowed; expected a number in \(0, 60\] s"):
         EstimatorConfig(history_s=math.nan)
+    with pytest.raises(ConfigError, match=r"estimator.q_omega: inf is not allowed"):
+        EstimatorConfig(q_omega=math.inf)
+    edges = EstimatorConfig(history_s=60, relock_s=60, gate_probability=1, q_a=1e-300)  # closed ends, as before
+    assert (edges.history_s, edges.gate_probability) == (60.0, 1.0) and type(edges.history_s) is float
     good = tmp_path / "est.yaml"
     good.write_text("q_a: 0.2\nsigma_camera_p: 0.01\n")
     loaded = EstimatorConfig.from_yaml(good)
     assert (loaded.q_a, loaded.sigma_camera_p, loaded.q_omega) == (0.2, 0.01, EstimatorConfig().q_omega)
     bad = tmp_path / "bad.yaml"
     bad.write_text("sigma_gyro: 0\n")
-    with pytest.raises(ConfigError, match=r"bad.yaml: .*'sigma_gyro' must be in \(0, inf\)"):
+    with pytest.raises(ConfigError, match=r"bad.yaml: estimator.sigma_gyro: 0 is not allowed; expected a number in \(0, inf\)"):
         EstimatorConfig.from_yaml(bad)
     listing = tmp_path / "list.yaml"
     listing.write_text("- 1\n- 2\n")

@@ -18,20 +18,22 @@ import math
 import pathlib
 
 import yaml
+
 from mobitasc.errors import EstimatorError
+from mobitasc.fields import bounded, check_fields
 
 
 class ConfigError(EstimatorError):
     """A configuration key is unknown or its value is outside its allowed range."""
 
 
-# key -> (lower bound, upper bound, lower bound included); every bound is also required finite.
-_POSITIVE = (0.0, math.inf, False)
-_RANGES: dict[str, tuple[float, float, bool]] = {
-    "history_s": (0.0, 60.0, False),
-    "gate_probability": (0.0, 1.0, False),
-    "relock_s": (0.0, 60.0, False),
-}
+def _positive(default: float, unit: str, doc: str):
+    """A finite value above zero (inf is not allowed: every noise is finite)."""
+    return bounded(default, 0.0, math.inf, unit, doc, low_open=True, high_open=True)
+
+
+def _duration(default: float, doc: str):
+    return bounded(default, 0.0, 60.0, "s", doc, low_open=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,51 +43,46 @@ class EstimatorConfig:
     # Process noise PSDs (paper's Q'). The acceleration (yaw rate) is a random walk whose standard
     # deviation grows as sqrt(q t): the defaults let a base reach about 0.5 m/s^2 (0.2 rad/s) of
     # unforeseen change over five seconds, the service-base figures of the robot notes.
-    q_a: float = 0.05  # jerk of the world-frame acceleration, m^2/s^5
-    q_ba: float = 1e-6  # rate of the accelerometer bias random walk, (m/s^2)^2/s
-    q_omega: float = 0.01  # angular acceleration, rad^2/s^3
-    q_bomega: float = 1e-8  # rate of the gyro bias random walk, (rad/s)^2/s
+    q_a: float = _positive(0.05, "m^2/s^5", "PSD of the jerk of the world-frame acceleration")
+    q_ba: float = _positive(1e-6, "(m/s^2)^2/s", "PSD of the accelerometer bias random walk's rate")
+    q_omega: float = _positive(0.01, "rad^2/s^3", "PSD of the angular acceleration")
+    q_bomega: float = _positive(1e-8, "(rad/s)^2/s", "PSD of the gyro bias random walk's rate")
 
     # Measurement noise standard deviations (paper's Q_e, as square roots).
-    sigma_accel: float = 0.05  # accelerometer, each axis, m/s^2
-    sigma_gyro: float = 0.005  # gyro yaw rate, rad/s
-    sigma_wheel_v: float = 0.01  # wheel-encoder body velocity, each axis, m/s
-    sigma_wheel_omega: float = 0.01  # wheel-encoder yaw rate, rad/s
-    sigma_camera_p: float = 0.005  # camera position, each axis, m
-    sigma_camera_psi: float = 0.01  # camera yaw, rad
+    sigma_accel: float = _positive(0.05, "m/s^2", "accelerometer noise, each axis")
+    sigma_gyro: float = _positive(0.005, "rad/s", "gyro yaw-rate noise")
+    sigma_wheel_v: float = _positive(0.01, "m/s", "wheel-encoder body velocity noise, each axis")
+    sigma_wheel_omega: float = _positive(0.01, "rad/s", "wheel-encoder yaw-rate noise")
+    sigma_camera_p: float = _positive(0.005, "m", "camera position noise, each axis")
+    sigma_camera_psi: float = _positive(0.01, "rad", "camera yaw noise")
 
     # Initial standard deviations around the initial pose (velocity, acceleration, biases start at 0).
-    init_sigma_p: float = 0.05  # m
-    init_sigma_psi: float = 0.05  # rad
-    init_sigma_v: float = 0.05  # m/s
-    init_sigma_a: float = 0.1  # m/s^2
-    init_sigma_omega: float = 0.05  # rad/s
-    init_sigma_ba: float = 0.1  # m/s^2
-    init_sigma_bomega: float = 0.01  # rad/s
+    init_sigma_p: float = _positive(0.05, "m", "initial position uncertainty")
+    init_sigma_psi: float = _positive(0.05, "rad", "initial yaw uncertainty")
+    init_sigma_v: float = _positive(0.05, "m/s", "initial velocity uncertainty")
+    init_sigma_a: float = _positive(0.1, "m/s^2", "initial acceleration uncertainty")
+    init_sigma_omega: float = _positive(0.05, "rad/s", "initial yaw-rate uncertainty")
+    init_sigma_ba: float = _positive(0.1, "m/s^2", "initial accelerometer bias uncertainty")
+    init_sigma_bomega: float = _positive(0.01, "rad/s", "initial gyro bias uncertainty")
 
-    # How far back (s) the filter keeps its history: camera frames captured earlier than this before
-    # the newest measurement are rejected as too old. Must exceed the largest delay plus one period.
-    history_s: float = 1.5
-    # Innovation gate: a measurement whose squared Mahalanobis distance exceeds the chi-square
-    # quantile of this probability (3 degrees of freedom) is rejected. 1.0 switches gating off.
-    gate_probability: float = 0.9999
-    # A camera or IMU whose every measurement has failed the gate for this long (s of capture time)
-    # is taken to be right and the filter wrong (a drifted pose, a bias jump): the states it informs
+    # Camera frames captured earlier than history_s before the newest measurement are rejected as
+    # too old: it must exceed the largest delay plus one period.
+    history_s: float = _duration(1.5, "how far back the filter keeps its history")
+    # The gate rejects a measurement whose squared Mahalanobis distance exceeds the chi-square
+    # quantile of this probability (3 degrees of freedom).
+    gate_probability: float = bounded(
+        0.9999, 0.0, 1.0, "", "innovation gate probability; 1 switches gating off", low_open=True
+    )
+    # A camera or IMU whose every measurement has failed the gate for relock_s (of capture time) is
+    # taken to be right and the filter wrong (a drifted pose, a bias jump): the states it informs
     # get back their initial uncertainty plus the last residual squared, and the gate lets it in
     # again. 60 keeps a gated sensor out for good in practice.
-    relock_s: float = 1.0
+    relock_s: float = _duration(1.0, "how long a sensor fails the gate before the filter re-anchors on it")
 
     def __post_init__(self):
+        check_fields(self, "estimator", ConfigError)
         for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            low, high, low_included = _RANGES.get(field.name, _POSITIVE)
-            allowed = f"{'[' if low_included else '('}{low:g}, {high:g}{']' if math.isfinite(high) else ')'}"
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"estimator config key {field.name!r} must be a number in {allowed}, got {value!r}")
-            ok = math.isfinite(value) and (value >= low if low_included else value > low) and value <= high
-            if not ok:
-                raise ConfigError(f"estimator config key {field.name!r} must be in {allowed}, got {value!r}")
-            object.__setattr__(self, field.name, float(value))
+            object.__setattr__(self, field.name, float(getattr(self, field.name)))
 
     @classmethod
     def keys(cls) -> tuple[str, ...]:
