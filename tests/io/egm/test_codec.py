@@ -1,32 +1,100 @@
 """The EGM codec: round trips, and agreement byte for byte with protobuf's own implementation.
 
-The independent implementation is the compiled ``egm_pb2`` of the ``abb-robot-client`` package
-(RobotWare 6.07+ layout). The pre-6.07 force numbering has no published compiled module, so the
-test builds that one message from a descriptor with protobuf's ``descriptor_pool``.
+The independent implementation is protobuf's, with message classes built at test time from the
+shipped ``mobitasc/io/egm/egm.proto`` (RobotWare 6.07+ layout): a small parser below turns the file
+into a ``FileDescriptorProto`` (protoc is not needed) for protobuf's ``message_factory``. The
+pre-6.07 force numbering is one message, built from a descriptor directly.
 """
 
 from __future__ import annotations
 
+import re
 import struct
+import types
+from importlib import resources
 
 import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.message import DecodeError as PbDecodeError
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mobitasc.io.egm import codec as egm
 from mobitasc.io.egm.codec import EgmDecodeError, EgmEncodeError, ForceLayout
 
-try:
-    from abb_robot_client._egm_protobuf import egm_pb2
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-    from google.protobuf.message import DecodeError as PbDecodeError
-except ImportError as exc:  # the compiled module refuses an older protobuf runtime
-    egm_pb2 = None
-    _pb_reason = f"abb_robot_client's egm_pb2 does not import with the installed protobuf: {exc}"
-else:
-    _pb_reason = ""
+_Field = descriptor_pb2.FieldDescriptorProto
+_SCALARS = {"double": _Field.TYPE_DOUBLE, "uint32": _Field.TYPE_UINT32, "uint64": _Field.TYPE_UINT64, "bool": _Field.TYPE_BOOL}
+_LABELS = {"optional": _Field.LABEL_OPTIONAL, "required": _Field.LABEL_REQUIRED, "repeated": _Field.LABEL_REPEATED}
 
-needs_pb = pytest.mark.skipif(egm_pb2 is None, reason=_pb_reason)
+
+def parse_proto(text: str, name: str) -> descriptor_pb2.FileDescriptorProto:
+    """The descriptor of a proto2 file holding messages with nested enums and scalar, enum or message
+    fields (what egm.proto uses); anything else fails on the spot."""
+    tokens = iter(re.findall(r'"[^"]*"|[\w.]+|[{}=;\[\]]', re.sub(r"//[^\n]*", "", text)))
+
+    def expect(token):
+        got = next(tokens)
+        assert got == token, f"{name}: expected {token!r}, got {got!r}"
+
+    def message(msg):
+        expect("{")
+        for token in tokens:
+            if token == "}":
+                return
+            if token == "enum":
+                enum = msg.enum_type.add(name=next(tokens))
+                expect("{")
+                for value in iter(lambda: next(tokens), "}"):
+                    expect("=")
+                    enum.value.add(name=value, number=int(next(tokens)))
+                    expect(";")
+                continue
+            field = msg.field.add(label=_LABELS[token])
+            kind, field.name = next(tokens), next(tokens)
+            expect("=")
+            field.number = int(next(tokens))
+            if kind in _SCALARS:
+                field.type = _SCALARS[kind]
+            elif kind in {e.name for e in msg.enum_type}:
+                field.type, field.type_name = _Field.TYPE_ENUM, f".{proto.package}.{msg.name}.{kind}"
+            else:
+                field.type, field.type_name = _Field.TYPE_MESSAGE, f".{proto.package}.{kind}"
+            token = next(tokens)
+            if token == "[":
+                expect("default")
+                expect("=")
+                field.default_value = next(tokens)
+                expect("]")
+                token = next(tokens)
+            assert token == ";", f"{name}: expected ';' after field {field.name}, got {token!r}"
+
+    proto = descriptor_pb2.FileDescriptorProto(name=name)
+    for token in tokens:
+        if token == "syntax":
+            expect("=")
+            proto.syntax = next(tokens).strip('"')
+            expect(";")
+        elif token == "package":
+            proto.package = next(tokens)
+            expect(";")
+        else:
+            assert token == "message", f"{name}: unexpected {token!r}"
+            message(proto.message_type.add(name=next(tokens)))
+    return proto
+
+
+def _egm_classes():
+    """protobuf message classes of every message in the shipped egm.proto, by message name."""
+    proto = parse_proto(resources.files("mobitasc.io.egm").joinpath("egm.proto").read_text(), "egm.proto")
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(proto)
+    return types.SimpleNamespace(**{
+        m.name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{proto.package}.{m.name}"))
+        for m in proto.message_type
+    })
+
+
+egm_pb2 = _egm_classes()
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -97,7 +165,6 @@ def test_round_trip_keeps_bytes_with_nan(msg):
     assert egm.EgmRobot.decode(wire).encode() == wire
 
 
-@needs_pb
 @pytest.mark.parametrize("cls", TOP_LEVEL, ids=lambda c: c.__name__)
 @SETTINGS
 @given(data=st.data())
@@ -114,7 +181,6 @@ def test_bytes_agree_with_protobuf(cls, data):
     assert cls.decode(theirs) == msg
 
 
-@needs_pb
 def test_parses_protobuf_message_built_by_hand():
     pb = egm_pb2.EgmRobot()
     pb.header.seqno = 4_000_000_000
@@ -160,7 +226,6 @@ def _legacy_force_class():
     return message_factory.GetMessageClass(pool.FindMessageTypeByName("legacy.egm.EgmMeasuredForce"))
 
 
-@needs_pb
 def test_force_layout_switch():
     forces = [1.5, -2.0, 3.25, 0.0, 0.5, -0.5]
     legacy_pb = _legacy_force_class()(force=forces).SerializeToString()
@@ -185,7 +250,6 @@ def test_packed_repeated_doubles_are_accepted():
         egm.EgmJoints.decode(bytes([0x0A, 7]) + b"\0" * 7)
 
 
-@needs_pb
 def test_unknown_fields_are_skipped_like_protobuf():
     base = egm.EgmSensor(
         header=egm.EgmHeader(seqno=3, tm=0, mtype=egm.MessageType.MSGTYPE_CORRECTION),
@@ -209,7 +273,6 @@ def test_unknown_fields_are_skipped_like_protobuf():
     assert egm.EgmSensor.decode(pb.SerializeToString()) == base
 
 
-@needs_pb
 def test_repeated_submessage_merges_like_protobuf():
     first = egm.EgmRobot(header=egm.EgmHeader(seqno=1, tm=5), feedBack=egm.EgmFeedBack(joints=egm.EgmJoints([1.0])))
     second = egm.EgmRobot(header=egm.EgmHeader(seqno=2), feedBack=egm.EgmFeedBack(joints=egm.EgmJoints([2.0])))
@@ -222,7 +285,6 @@ def test_repeated_submessage_merges_like_protobuf():
     assert pb.SerializeToString() == merged.encode()
 
 
-@needs_pb
 def test_truncated_bytes_rejected_by_both():
     msg = egm.EgmRobot(feedBack=egm.EgmFeedBack(joints=egm.EgmJoints([1.0, 2.0]), time=egm.EgmClock(1, 2)))
     wire = msg.encode()
