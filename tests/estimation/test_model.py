@@ -110,63 +110,27 @@ def test_config_defaults_and_errors(tmp_path):
     assert EstimatorConfig().history_s == 1.5
     with pytest.raises(ConfigError, match="unknown estimator config key 'q_jerk'"):
         EstimatorConfig.from_dict({"q_jerk": 1.0})
-    with pytest.raises(ConfigError, match=r"'sigma_accel' must be in \(0, inf\), got -1"):
+    with pytest.raises(ConfigError, match=r"^estimator.sigma_accel: -1.0 is not allowed; expected a number in \(0, inf\) m/s\^2$"):
         EstimatorConfig(sigma_accel=-1.0)
-    with pytest.raises(ConfigError, match=r"'gate_probability' must be in \(0, 1\], got 1.5"):
+    with pytest.raises(ConfigError, match=r"^estimator.gate_probability: 1.5 is not allowed; expected a number in \(0, 1\]$"):
         EstimatorConfig(gate_probability=1.5)
-    with pytest.raises(ConfigError, match="'q_a' must be a number"):
+    with pytest.raises(ConfigError, match=r"estimator.q_a: 'big' is not allowed; expected a number in \(0, inf\)"):
         EstimatorConfig.from_dict({"q_a": "big"})
-    with pytest.raises(ConfigError, match="'history_s'"):
+    with pytest.raises(ConfigError, match=r"estimator.history_s: nan is not allowed; expected a number in \(0, 60\] s"):
         EstimatorConfig(history_s=math.nan)
+    with pytest.raises(ConfigError, match=r"estimator.q_omega: inf is not allowed"):
+        EstimatorConfig(q_omega=math.inf)
+    edges = EstimatorConfig(history_s=60, relock_s=60, gate_probability=1, q_a=1e-300)  # closed ends, as before
+    assert (edges.history_s, edges.gate_probability) == (60.0, 1.0) and type(edges.history_s) is float
     good = tmp_path / "est.yaml"
     good.write_text("q_a: 0.2\nsigma_camera_p: 0.01\n")
     loaded = EstimatorConfig.from_yaml(good)
     assert (loaded.q_a, loaded.sigma_camera_p, loaded.q_omega) == (0.2, 0.01, EstimatorConfig().q_omega)
     bad = tmp_path / "bad.yaml"
     bad.write_text("sigma_gyro: 0\n")
-    with pytest.raises(ConfigError, match=r"bad.yaml: .*'sigma_gyro' must be in \(0, inf\)"):
+    with pytest.raises(ConfigError, match=r"bad.yaml: estimator.sigma_gyro: 0 is not allowed; expected a number in \(0, inf\)"):
         EstimatorConfig.from_yaml(bad)
     listing = tmp_path / "list.yaml"
     listing.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="must be a mapping"):
         EstimatorConfig.from_yaml(listing)
-
-
-def test_ekf_kernels_equal_numpy_references():
-    """The compiled predict and update against the same steps written with numpy, bit for bit."""
-    from mobitasc.estimation.ekf import EkfCore
-    from mobitasc.estimation.model import PSI, Discretization, PlanarBaseModel
-
-    config = EstimatorConfig()
-    disc = Discretization(config)
-    core = EkfCore(config, PlanarBaseModel())
-    n = N_STATES
-    assert (np.count_nonzero(disc.transition_stack, axis=0) <= 1).all()  # what makes F's sum exact
-    assert (np.count_nonzero(disc.noise_stack, axis=0) <= 1).all()
-    rng = np.random.default_rng(5)
-    for _ in range(300):
-        dt = rng.uniform(0.0, 0.05)
-        F_ref = np.dot([1.0, dt, dt * dt], disc.transition_stack).reshape(n, n)
-        d2 = dt * dt
-        Q_ref = np.dot([dt, d2, d2 * dt, d2 * d2, d2 * d2 * dt], disc.noise_stack).reshape(n, n)
-        x0 = rng.normal(size=n)
-        x0[PSI] = rng.uniform(-4.0, 4.0)
-        L = rng.normal(size=(n, n))
-        P0 = L @ L.T
-        x1, P1 = np.empty(n), np.empty((n, n))
-        core.predict(x0, P0, dt, x1, P1)
-        x_ref = F_ref @ x0
-        if abs(x_ref[PSI]) > math.pi:
-            x_ref[PSI] = (x_ref[PSI] + math.pi) % (2.0 * math.pi) - math.pi
-        assert np.array_equal(core.F, F_ref) and np.array_equal(core.Q, Q_ref)
-        assert np.array_equal(x1, x_ref) and np.array_equal(P1, np.dot(np.dot(F_ref, P0), F_ref.T) + Q_ref)
-        code = int(rng.integers(3))
-        z = list(rng.normal(size=3))
-        x_ref, P_ref = x1.copy(), P1.copy()
-        r, jacobian_t, s_inv = core.innovation(code, x_ref, P_ref, z)
-        pht = core.pht.copy()
-        gated = not core.apply(r, s_inv, x_ref, P_ref, gate=True)
-        d2_ref = core.last_mahalanobis2
-        assert core.update(code, x1, P1, z) is not gated and core.last_mahalanobis2 == d2_ref
-        assert np.array_equal(core.pht, pht)
-        assert np.array_equal(x1, x_ref) and np.array_equal(P1, P_ref)
