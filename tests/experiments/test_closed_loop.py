@@ -167,7 +167,7 @@ def test_track_moves_position_references_only(arm_fixed):
 
 
 def test_the_track_kernel_equals_boolean_indexing_and_rejects_bad_values():
-    from mobitasc._kernels import track_kernel
+    from mobitasc.task.constraints import track_kernel
 
     rng = np.random.default_rng(5)
     for _ in range(50):
