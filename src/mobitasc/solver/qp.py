@@ -31,14 +31,29 @@ _UNBOUNDED = 1e30
 _W, _W_INVERSE = 0, 1  # rows of the kernel's weight table: diag(W), diag(W^-1)
 
 
+def tighten_bounds(lower: np.ndarray, upper: np.ndarray, limit_lower: np.ndarray, limit_upper: np.ndarray) -> None:
+    """lower = max(lower, limit_lower), upper = min(upper, limit_upper): one more limit kept."""
+    np.maximum(lower, limit_lower, out=lower)
+    np.minimum(upper, limit_upper, out=upper)
+
+
+def _tighten_bounds_loops(lower, upper, limit_lower, limit_upper):
+    for i in range(lower.size):
+        lower[i] = max(lower[i], limit_lower[i])
+        upper[i] = min(upper[i], limit_upper[i])
+
+
+tighten_bounds_kernel = compiled(_tighten_bounds_loops)
+_tighten = choose(tighten_bounds_kernel, tighten_bounds)
+
+
 def intersect_bounds(limits, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
     """lower, upper = the tightest of every limit's velocity bounds at q (unbounded without limits)."""
     lower.fill(-_UNBOUNDED)
     upper.fill(_UNBOUNDED)
     for limit in limits or ():
         bounds = limit.bounds(q)
-        np.maximum(lower, bounds.lower, out=lower)
-        np.minimum(upper, bounds.upper, out=upper)
+        _tighten(lower, upper, bounds.lower, bounds.upper)
 
 
 def bound_tolerance(upper):

@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mobitasc.errors import TaskSpecError
+from mobitasc.jit import choose, compiled
 from mobitasc.solver.protocol import Solver
 from mobitasc.solver.qp import JointLimitQP
 from mobitasc.solver.wpinv import Damping, WeightedPseudoInverse
@@ -26,6 +27,23 @@ from mobitasc.task.objectives import Objective
 from mobitasc.task.spec import TaskSpec
 
 SOLVERS = ("pseudoinverse", "qp")
+
+
+def all_finite(*arrays: np.ndarray) -> bool:
+    """Every entry of every array is finite (not NaN, not +-inf)."""
+    return all(bool(np.isfinite(array).all()) for array in arrays)
+
+
+def _all_finite_loops(a, b, c):
+    for array in (a, b, c):
+        for value in array:
+            if not math.isfinite(value):
+                return False
+    return True
+
+
+all_finite_kernel = compiled(_all_finite_loops)
+_finite = choose(all_finite_kernel, all_finite)
 
 
 class CycleResult(NamedTuple):
@@ -79,6 +97,7 @@ class TaskController:
         self._b = np.zeros(len(spec.outputs))
         self._feedforward = np.zeros(len(spec.outputs))  # B chi_u_dot
         self._qdot_0 = np.zeros(len(controlled))
+        self._nothing = np.zeros(0)  # an argument not given, to the finiteness check
 
     def add_objective(self, objective: Objective) -> None:
         """Add a null-space objective (see :mod:`mobitasc.task.objectives`) built on ``self.chain``."""
@@ -117,8 +136,8 @@ class TaskController:
             TaskSpecError: an argument of the wrong size or not finite, or no force while a
                 ForceConstraint is on.
         """
-        # Cheap checks first (the cycle is ~25 us): shapes, then one dot product per vector,
-        # which is finite exactly when every entry is (short of overflow); _check then names the fault.
+        # Shapes in Python, then finiteness in one compiled call (the cycle is ~15 us); the slow
+        # path (_check) names the argument at fault.
         q = np.asarray(q)
         if q.shape != self._q_shape:
             self._check("q", q, self._q_shape, "controlled joint positions")
@@ -127,17 +146,21 @@ class TaskController:
                 raise TaskSpecError(f"chi_u: expected {self._chi_u_shape[0]} uncertainty coordinates ({', '.join(self.spec.uncertain_joints)}), got None")
         elif np.shape(chi_u) != self._chi_u_shape:
             self._check("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates")
-        if chi_u_dot is not None and (np.shape(chi_u_dot) != self._chi_u_shape or not math.isfinite(np.dot(chi_u_dot, chi_u_dot))):
+        if chi_u_dot is not None and np.shape(chi_u_dot) != self._chi_u_shape:
             self._check("chi_u_dot", chi_u_dot, self._chi_u_shape, "uncertainty coordinate rates")
         if force is None:
             if self.constraints.needs_force:
                 raise TaskSpecError("force: expected one force per output, got None while a ForceConstraint is on")
-        elif np.shape(force) != self._output_shape or not math.isfinite(np.dot(force, force)):
+        elif np.shape(force) != self._output_shape:
             self._check("force", force, self._output_shape, "forces along the outputs")
         q_full = self.chain.full_configuration(q, chi_u)
-        if not math.isfinite(np.dot(q_full, q_full)):
-            self._check("q", q, self._q_shape, "controlled joint positions")
-            self._check("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates")
+        if not _finite(q_full, self._nothing if chi_u_dot is None else chi_u_dot, self._nothing if force is None else force):
+            for name, value, shape, what in (("q", q, self._q_shape, "controlled joint positions"),
+                                              ("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates"),
+                                              ("chi_u_dot", chi_u_dot, self._chi_u_shape, "uncertainty coordinate rates"),
+                                              ("force", force, self._output_shape, "forces along the outputs")):
+                if value is not None:
+                    self._check(name, value, shape, what)
         state = self.chain.update(q_full)
         yd_dot = self.constraints.update(state.y, force, dt)
         b = self._b
