@@ -1,17 +1,17 @@
-"""Compiled pieces of the simulator's control period (numba).
+"""The simulator's compiled kernels (numba), the scalar twins of the numpy definitions.
 
 Besides MuJoCo's own steps, a control period is a few dozen flops on 3- and 7-vectors spread over
 the servo, the base path, the sensors, the gripper and the safety monitor; as numpy calls each
 costs ~1 us of interpreter overhead, which made the Python side cost more than the physics. Each
-kernel here does one piece in one call. They are private: the modules that own the mathematics
-(sim.servo, sim.paths, sim.sensors, sim.world, sim.safety) document it and call them. The
-arithmetic is the same, operation for operation, as the numpy code it replaces, so episodes stay
-the same bit for bit. The products that numpy hands to BLAS (3x3 matrix-vector products, dots)
-are np.dot here: numba calls BLAS too (scipy's OpenBLAS build, numpy has its own), whose fused
-multiply-adds a plain loop would not reproduce; tests/test_sim_kernels.py compares each such
-kernel with numpy bit for bit, so a numpy or scipy upgrade that parts the two shows there.
-numpy's arctan2 is not libm's either: it stays in numpy (sim.sensors). ``cache=True`` keeps the
-compiled code between processes.
+kernel here does one piece in one call. The modules that own the mathematics (sim.servo,
+sim.paths, sim.sensors, sim.gripper, sim.step_inputs, sim.world, sim.safety) write each piece as a
+numpy definition beside the name that selects between the two (:func:`mobitasc.jit.choose`), and
+call that name; tests/sim/test_kernels.py compares every pair on random inputs. The arithmetic
+here is the same, operation for operation, as the numpy code it replaced, so episodes stay the
+same bit for bit. The products that numpy hands to BLAS (3x3 matrix-vector products, dots) are
+np.dot here: numba calls BLAS too (scipy's OpenBLAS build, numpy has its own), whose fused
+multiply-adds a plain loop would not reproduce. numpy's arctan2 is not libm's either: it stays in
+numpy (sim.sensors). ``cache=True`` keeps the compiled code between processes.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from mobitasc.jit import compiled
 
 
-@njit(cache=True)
+@compiled
 def servo_kernel(ref, queue, head, limits, fractions, dv, period, ff, velocity, setpoint, rows):
     """One period of JointServo.set_reference on ``ref`` (overwritten): returns (non-finite count, head).
 
@@ -56,7 +56,7 @@ def servo_kernel(ref, queue, head, limits, fractions, dv, period, ff, velocity, 
     return bad, head
 
 
-@njit(cache=True)
+@compiled
 def warp_kernel(t, start, ramp):
     """Eased time g(t) of the paths (a half-cosine ramp of the rate from 0 to 1 over ``ramp`` s after ``start``) and its first two derivatives."""
     tau = t - start
@@ -72,7 +72,7 @@ def warp_kernel(t, start, ramp):
     return tau - 0.5 * ramp, 1.0, 0.0
 
 
-@njit(cache=True)
+@compiled
 def random_path_kernel(t, start, ramp, offset, terms, shift, out):
     """RandomSmoothPath.state at t into out (3x3), plus ``shift`` on the pose row.
 
@@ -95,7 +95,7 @@ def random_path_kernel(t, start, ramp, offset, terms, shift, out):
         out[2, i] = rate * ddg - curvature * dg2
 
 
-@njit(cache=True)
+@compiled
 def plate_wrench_kernel(cfrc, com, origin, rot_t, out):
     """The wrench the plate puts on the sensor into out (6), in the frame whose transposed rotation is rot_t.
 
@@ -115,7 +115,7 @@ def plate_wrench_kernel(cfrc, com, origin, rot_t, out):
     return out
 
 
-@njit(cache=True)
+@compiled
 def ft_kernel(wrench, params, draws, row):
     """An F/T reading: wrench + offset + noise * draws[row], rounded to ``step`` per axis (0: not rounded).
 
@@ -130,7 +130,7 @@ def ft_kernel(wrench, params, draws, row):
     return values
 
 
-@njit(cache=True)
+@compiled
 def weld_force_kernel(efc_type, efc_id, efc_force, n, kind, weld):
     """Norm of the first (up to) three forces of the rows of constraint ``weld`` of type ``kind`` (0 for none)."""
     force = np.zeros(3)
@@ -144,7 +144,7 @@ def weld_force_kernel(efc_type, efc_id, efc_force, n, kind, weld):
     return math.sqrt(np.dot(force, force))
 
 
-@njit(cache=True)
+@compiled
 def cup_kernel(xpos, xmat, tcp_body, tool_body, can_bodies, half_heights, limits):
     """The first can whose top face is at the cup (-1 for none); limits: distance, offset, angle.
 
@@ -166,7 +166,7 @@ def cup_kernel(xpos, xmat, tcp_body, tool_body, can_bodies, half_heights, limits
     return -1
 
 
-@njit(cache=True)
+@compiled
 def joint_limit_kernel(qpos, address, lower, upper, at_limit):
     """Joints (qpos addresses) that came to a limit since the last call (at_limit updated)."""
     hits = 0
@@ -179,7 +179,7 @@ def joint_limit_kernel(qpos, address, lower, upper, at_limit):
     return hits
 
 
-@njit(cache=True)
+@compiled
 def contact_force_kernel(efc_address, dim, friction, efc_force, i, pyramidal, out):
     """Contact i's force in its contact frame into out (3), as mj_contactForce gives it (decoded for pyramidal cones)."""
     out[0] = out[1] = out[2] = 0.0
@@ -199,7 +199,7 @@ def contact_force_kernel(efc_address, dim, friction, efc_force, i, pyramidal, ou
     return out
 
 
-@njit(cache=True)
+@compiled
 def robot_contact_force_kernel(geom, efc_address, dim, friction, frame, efc_force, n, robot, held, pyramidal):
     """Norm of the net contact force on the robot (robot geoms and geom ``held``, -1 for none) from the rest.
 
@@ -225,7 +225,7 @@ def robot_contact_force_kernel(geom, efc_address, dim, friction, frame, efc_forc
     return math.sqrt(np.dot(total, total))
 
 
-@njit(cache=True)
+@compiled
 def all_finite(values):
     """Whether every value is finite (np.isfinite(values).all(), without its two dispatches)."""
     for v in values.flat:
@@ -234,7 +234,7 @@ def all_finite(values):
     return True
 
 
-@njit(cache=True)
+@compiled
 def any_greater(a, b):
     """Whether a[i] > b[i] for some i ((a > b).any(), without its two dispatches)."""
     for i in range(a.size):
@@ -243,7 +243,7 @@ def any_greater(a, b):
     return False
 
 
-@njit(cache=True)
+@compiled
 def imu_true_kernel(state, mount, out):
     """(ax, ay, wz) of the IMU at ``mount`` (base frame) for the base state, into out (Imu.true_values)."""
     psi, w, alpha = state[0, 2], state[1, 2], state[2, 2]
@@ -256,7 +256,7 @@ def imu_true_kernel(state, mount, out):
     return out
 
 
-@njit(cache=True)
+@compiled
 def imu_kernel(state, mount, bias, params, draws, row):
     """An IMU reading: true values + bias + noise * draws[row, :3]; then the bias walks by walk * draws[row, 3:].
 
@@ -269,7 +269,7 @@ def imu_kernel(state, mount, bias, params, draws, row):
     return values
 
 
-@njit(cache=True)
+@compiled
 def encoder_kernel(v, direction, steer, radii, settings, pinv, draws, row):
     """A wheel encoder reading (WheelEncoder.sample): the body twist from noisy, quantized wheel speeds and steering angles.
 
@@ -301,7 +301,7 @@ def encoder_kernel(v, direction, steer, radii, settings, pinv, draws, row):
     return np.dot(pinv, measured)
 
 
-@njit(cache=True)
+@compiled
 def log_kernel(out, time, wrench, state, tcp, corner, corner_rot_t):
     """SimWorld.log_sample into out (12): time, force, base pose and velocity, the TCP in the corner frame."""
     out[0] = time
@@ -315,7 +315,7 @@ def log_kernel(out, time, wrench, state, tcp, corner, corner_rot_t):
     return out
 
 
-@njit(cache=True)
+@compiled
 def base_state_kernel(state, qpos, qvel, acc, qpos_address, dof_address):
     """The base's pose and velocity into qpos and qvel, its acceleration into the qacc-sized acc."""
     for i in range(3):
@@ -324,7 +324,7 @@ def base_state_kernel(state, qpos, qvel, acc, qpos_address, dof_address):
         acc[dof_address[i]] = state[2, i]
 
 
-@njit(cache=True)
+@compiled
 def step_kernel(state, qpos, qvel, acc, qpos_address, dof_address, ctrl, ctrl_address, rows, k):
     """base_state_kernel, and row k of the servo's controls into ctrl at ctrl_address."""
     base_state_kernel(state, qpos, qvel, acc, qpos_address, dof_address)
@@ -332,7 +332,7 @@ def step_kernel(state, qpos, qvel, acc, qpos_address, dof_address, ctrl, ctrl_ad
         ctrl[ctrl_address[j]] = rows[k, j]
 
 
-@njit(cache=True)
+@compiled
 def base_force_kernel(mass_acc, bias, applied, dof_address):
     """applied = M a + bias on the base's rows."""
     for i in range(3):

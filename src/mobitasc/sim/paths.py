@@ -18,8 +18,47 @@ import math
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.jit import choose
 from mobitasc.sim._kernels import random_path_kernel, warp_kernel
 from mobitasc.sim.validate import check_positive, check_range
+
+
+def eased_time(t: float, start: float, ramp: float) -> tuple[float, float, float]:
+    """The warp g(t) and its first two derivatives: g's rate rises as (1 - cos)/2 from 0 to 1 over
+    ``ramp`` s after ``start``, then stays 1 (g = tau - ramp / 2)."""
+    tau = t - start
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0
+    if tau >= ramp:
+        return tau - 0.5 * ramp, 1.0, 0.0
+    phase = math.pi * tau / ramp
+    g = 0.5 * tau - ramp / (2 * math.pi) * math.sin(phase)
+    rate = 0.5 * (1 - math.cos(phase))
+    rate_of_rate = 0.5 * math.pi / ramp * math.sin(phase)
+    return g, rate, rate_of_rate
+
+
+def random_path_state(t, start, ramp, offset, terms, shift, out):
+    """The sums of sinusoids at warped time g into out (3x3), ``shift`` added to the pose row.
+
+    Per coordinate p(g) = offset + sum A sin(w g + phase); the chain rule through the warp gives
+    the velocity p'(g) g' and the acceleration p'(g) g'' + p''(g) g'^2. ``terms`` is (5, 3, n):
+    w, phase, A, A w and A w^2 per coordinate.
+    """
+    g, dg, ddg = _eased_time(t, start, ramp)
+    w, phase, amplitude, amplitude_w, amplitude_w2 = terms
+    argument = w * g + phase
+    sine = np.sin(argument)
+    rate = np.sum(amplitude_w * np.cos(argument), axis=1)  # dp/dg
+    curvature = np.sum(amplitude_w2 * sine, axis=1)  # -d2p/dg2
+    out[0] = offset + np.sum(amplitude * sine, axis=1) + shift
+    out[1] = rate * dg
+    out[2] = rate * ddg - curvature * (dg * dg)
+    return out
+
+
+_eased_time = choose(warp_kernel, eased_time)
+_random_path_state = choose(random_path_kernel, random_path_state)
 
 
 class BasePath:
@@ -109,7 +148,7 @@ class FigureEight(BasePath):
 
     def state(self, t: float, out: np.ndarray) -> np.ndarray:
         c = self.config
-        g, dg, ddg = warp_kernel(t, c.start_time, c.ramp_time)
+        g, dg, ddg = _eased_time(t, c.start_time, c.ramp_time)
         w = self._omega
         th, dth, ddth = w * g, w * dg, w * ddg
         s1, c1, s2, c2 = math.sin(th), math.cos(th), math.sin(2 * th), math.cos(2 * th)
@@ -214,7 +253,7 @@ class RandomSmoothPath(BasePath):
 
     def shifted_state(self, t: float, shift: np.ndarray, out: np.ndarray) -> np.ndarray:
         c = self.config
-        random_path_kernel(
+        _random_path_state(
             t, c.start_time, c.ramp_time, self._offset, self._terms, shift, out
         )
         return out

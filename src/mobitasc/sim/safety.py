@@ -9,16 +9,72 @@ episode had, for the episode's metrics and a campaign's ``unsafe`` and ``cans_lo
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
 from mobitasc.robots import ARM_JOINTS
-from mobitasc.sim._kernels import joint_limit_kernel, robot_contact_force_kernel
+from mobitasc.jit import choose
+from mobitasc.sim._kernels import contact_force_kernel, joint_limit_kernel, robot_contact_force_kernel
 from mobitasc.sim.scene import ARM_BITS
 
 JOINT_LIMIT_TOLERANCE = 1e-3  # rad: a joint this close to its limit is at it
 ON_PLATE_MARGIN = 0.01  # m beyond the inner square that still counts as on the plate
 STAND_TOLERANCE = 0.01  # m a can may have moved on the stand and still stand where it was
+
+
+def joint_limit_hits(qpos, address, lower, upper, at_limit):
+    """How many joints (qpos addresses) came to a limit since the last call (at_limit updated)."""
+    q = qpos[address]
+    now = (q <= lower) | (q >= upper)
+    hits = int(np.count_nonzero(now & ~at_limit))
+    at_limit[:] = now
+    return hits
+
+
+def contact_force(efc_address, dim, friction, efc_force, i, pyramidal, out):
+    """Contact i's force in its contact frame (normal, two tangents) into out, as mj_contactForce gives it.
+
+    A pyramidal cone's rows are pairs of edges (normal + mu t, normal - mu t) per tangent: the
+    normal is the sum of all of them, each tangent mu times the difference of its pair.
+    """
+    out[:] = 0.0
+    adr, cdim = efc_address[i], dim[i]
+    if adr < 0:
+        return out
+    if pyramidal and cdim > 1:
+        edges = efc_force[adr : adr + 2 * (cdim - 1)]
+        tangents = min(cdim - 1, 2)
+        out[0] = np.sum(edges)
+        out[1 : 1 + tangents] = (edges[0 : 2 * tangents : 2] - edges[1 : 2 * tangents : 2]) * friction[i, :tangents]
+    else:
+        rows = min(cdim, 3)
+        out[:rows] = efc_force[adr : adr + rows]
+    return out
+
+
+def robot_contact_force(geom, efc_address, dim, friction, frame, efc_force, n, robot, held, pyramidal):
+    """Norm of the net contact force on the robot (robot geoms and geom ``held``, -1 for none) from the rest.
+
+    Each contact's force, turned into the world (the frame's rows are the contact axes) and signed
+    as the force on the robot (+ where the robot is geom2); contacts of the robot with itself and
+    of the rest with the rest are left out.
+    """
+    total = np.zeros(3)
+    force = np.empty(3)
+    for i in range(n):
+        first, second = (bool(robot[g]) or g == held for g in geom[i])
+        if first == second:
+            continue
+        world = frame[i].reshape(3, 3).T @ _contact_force(efc_address, dim, friction, efc_force, i, pyramidal, force)
+        total += world if second else -world
+    return math.sqrt(total @ total)
+
+
+_joint_limit_hits = choose(joint_limit_kernel, joint_limit_hits)
+_contact_force = choose(contact_force_kernel, contact_force)
+_robot_contact_force = choose(robot_contact_force_kernel, robot_contact_force)
 
 
 class SafetyMonitor:
@@ -39,7 +95,7 @@ class SafetyMonitor:
 
     def observe(self, world) -> None:
         d = world.data
-        self.joint_limit_hits += joint_limit_kernel(
+        self.joint_limit_hits += _joint_limit_hits(
             d.qpos, self._q_address, self._lower, self._upper, self._at_limit
         )
         n = d.ncon
@@ -49,7 +105,7 @@ class SafetyMonitor:
         held = -1 if world.held_can is None else int(world.scene.can_geom[world.held_can])
         # The robot's contacts against the rest (not against itself), their forces as
         # mj_contactForce gives them, into the world and signed as the force on the robot.
-        magnitude = robot_contact_force_kernel(
+        magnitude = _robot_contact_force(
             contact.geom,
             contact.efc_address,
             contact.dim,

@@ -18,9 +18,90 @@ import numpy as np
 
 from mobitasc.errors import SimConfigError
 from mobitasc.interface import Measurement
-from mobitasc.sim._kernels import encoder_kernel, ft_kernel, imu_kernel, imu_true_kernel
+from mobitasc.jit import choose
+from mobitasc.sim._kernels import encoder_kernel, ft_kernel, imu_kernel, imu_true_kernel, plate_wrench_kernel
 from mobitasc.sim.base_drive import WheelKinematics
 from mobitasc.sim.validate import check_interval, check_range
+
+
+def imu_true(state, mount, out):
+    """(ax, ay, wz) of the IMU at ``mount`` (base frame) for the base state (rows pose, velocity,
+    acceleration), into out: a_point = a_origin + alpha z x r - w^2 r (planar rigid body, r the
+    mount in the world's axes), turned into the base frame."""
+    psi, w, alpha = state[0, 2], state[1, 2], state[2, 2]
+    c, s = math.cos(psi), math.sin(psi)
+    rotation = np.array([[c, -s], [s, c]])
+    r = rotation @ mount
+    z_cross_r = np.array([-r[1], r[0]])
+    acceleration = state[2, :2] + alpha * z_cross_r - w * w * r
+    out[:2] = rotation.T @ acceleration
+    out[2] = w
+    return out
+
+
+def imu_reading(state, mount, bias, params, draws, row):
+    """An IMU reading: true values + bias + noise * draws[row, :3]; then the bias walks by walk *
+    draws[row, 3:] (``bias`` updated). params rows: noise, walk."""
+    noise, walk = params
+    values = _imu_true(state, mount, np.empty(3)) + bias + noise * draws[row, :3]
+    bias += walk * draws[row, 3:]
+    return values
+
+
+def _quantized(value, step):
+    """value rounded to a multiple of step (half to even), where step > 0; else value."""
+    return np.where(step > 0.0, np.rint(value / np.where(step > 0.0, step, 1.0)) * step, value)
+
+
+def ft_reading(wrench, params, draws, row):
+    """An F/T reading: wrench + offset + noise * draws[row], rounded to ``step`` per axis (0: not
+    rounded). params rows: offset, noise, step."""
+    offset, noise, step = params
+    return _quantized(wrench + offset + noise * draws[row], step)
+
+
+def plate_wrench(cfrc, com, origin, rot_t, out):
+    """The wrench the plate puts on the sensor into out (6), in the frame whose transposed rotation is rot_t.
+
+    cfrc: the plate's cfrc_int row (torque about the subtree's centre of mass ``com``, then force),
+    what the parent exerts on the plate; the sensor feels the opposite: f = -f_c and, about the
+    sensor origin o, tau_o = -(tau_c + (c - o) x f_c); both rotated into the sensor frame.
+    """
+    torque_c, force_c = cfrc[:3], cfrc[3:]
+    out[:3] = rot_t @ -force_c
+    out[3:] = rot_t @ -(torque_c + np.cross(com - origin, force_c))
+    return out
+
+
+def encoder_reading(v, direction, steer, radii, settings, pinv, draws, row):
+    """A wheel encoder reading: the least-squares body twist from noisy, quantized wheel speeds and steering angles.
+
+    v: (n, 2) wheel contact velocities, direction: their angles. As WheelKinematics.wheel_states,
+    each wheel steers the short way to the angle nearest its previous one (``steer``, updated),
+    reversing its speed rather than turning beyond 90 degrees; a wheel at rest keeps its angle.
+    True speeds come from the true ``radii``; the base computer assumes the nominal radius.
+    draws[row]: the speeds' noise, then the angles'; settings: nominal radius, speed noise and
+    step, steer noise and step (step 0: not quantized).
+    """
+    radius, speed_noise, speed_step, steer_noise, steer_step = settings
+    n = steer.size
+    speed = np.hypot(v[:, 0], v[:, 1]) / radius
+    angle = np.where(speed > 1e-12, direction, steer)
+    steer[:] = steer + np.remainder(angle - steer + 0.5 * np.pi, np.pi) - 0.5 * np.pi
+    speed = np.where(np.cos(steer - angle) >= 0.0, speed, -speed) * (radius / radii)
+    measured_speed = _quantized(speed + speed_noise * draws[row, :n], speed_step)
+    measured_angle = _quantized(steer + steer_noise * draws[row, n:], steer_step)
+    velocities = np.empty(2 * n)
+    velocities[0::2] = measured_speed * radius * np.cos(measured_angle)
+    velocities[1::2] = measured_speed * radius * np.sin(measured_angle)
+    return pinv @ velocities
+
+
+_imu_true = choose(imu_true_kernel, imu_true)
+_imu_reading = choose(imu_kernel, imu_reading)
+_ft_reading = choose(ft_kernel, ft_reading)
+_encoder_reading = choose(encoder_kernel, encoder_reading)
+plate_wrench_step = choose(plate_wrench_kernel, plate_wrench)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,13 +273,13 @@ class Imu:
 
     def true_values(self, state: np.ndarray) -> np.ndarray:
         """(ax, ay, wz) without noise and bias: the mounting point's acceleration in the base frame."""
-        return imu_true_kernel(state, self.mount, np.empty(3))
+        return _imu_true(state, self.mount, np.empty(3))
 
     def sample(self, t: float, state: np.ndarray) -> Measurement:
         draws = self._draws
         row = draws.next_row()
         # The bias walks between samples: the reading uses the bias at capture (one kernel call).
-        values = imu_kernel(state, self.mount, self.bias, self._params, draws.draws, row)
+        values = _imu_reading(state, self.mount, self.bias, self._params, draws.draws, row)
         self._count += 1
         self.next_time = self._count * self.period
         return Measurement("imu", t, t + self.config.delay, values)
@@ -243,7 +324,7 @@ class WheelEncoder:
         v = kinematics.contact_velocities(twist)
         direction = np.arctan2(v[:, 1], v[:, 0])
         row = draws.next_row()
-        values = encoder_kernel(
+        values = _encoder_reading(
             v, direction, self.steer, self.radii, self._settings, kinematics.pinv, draws.draws, row
         )
         self._count += 1
@@ -336,5 +417,5 @@ class ForceTorque:
         # Read every control period: the offset, noise and rounding in one kernel call.
         draws = self._draws
         row = draws.next_row()
-        values = ft_kernel(wrench, self._params, draws.draws, row)
+        values = _ft_reading(wrench, self._params, draws.draws, row)
         return Measurement("ft", t, t + self.config.delay, values)

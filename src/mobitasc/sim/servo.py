@@ -15,8 +15,41 @@ import dataclasses
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.jit import choose
 from mobitasc.sim._kernels import servo_kernel
 from mobitasc.sim.validate import check_positive, check_range
+
+
+def servo_period(ref, queue, head, limits, fractions, dv, period, ff, velocity, setpoint, rows):
+    """One period of the servo on the reference ``ref`` (overwritten); returns (non-finite count, head).
+
+    Non-finite entries become 0; the ring buffer ``queue`` hands out the reference sent
+    len(queue) periods ago (at ``head``). The delayed reference, clipped to the velocity limit,
+    moves the velocity by at most ``dv``; the setpoint integrates it and stays inside the limits
+    (rows lower, upper, velocity limit of ``limits``), and at a limit the velocity is what fits.
+    Each substep's control is the setpoint at its fraction of the period plus the feed-forward
+    ff * velocity.
+    """
+    finite = np.isfinite(ref)
+    bad = int(np.count_nonzero(~finite))
+    ref[~finite] = 0.0
+    if len(queue):
+        delayed = queue[head].copy()
+        queue[head] = ref
+        ref[:] = delayed
+        head = (head + 1) % len(queue)
+    lower, upper, vmax = limits
+    target = np.minimum(np.maximum(ref, -vmax), vmax)
+    v = np.minimum(np.maximum(target, velocity - dv), velocity + dv)
+    start = setpoint.copy()
+    end = np.minimum(np.maximum(start + v * period, lower), upper)
+    velocity[:] = (end - start) / period
+    setpoint[:] = end
+    rows[:] = fractions[:, None] * (velocity * period) + (start + ff * velocity)
+    return bad, head
+
+
+_servo_period = choose(servo_kernel, servo_period)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,7 +132,7 @@ class JointServo:
                 f"qdot: expected {self.n} joint velocities, got shape {ref.shape}"
             )
         # One kernel call: numpy's dispatch on 7-vectors cost several times the arithmetic.
-        bad, self._head = servo_kernel(
+        bad, self._head = _servo_period(
             ref,
             self._queue,
             self._head,

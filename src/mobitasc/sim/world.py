@@ -35,17 +35,8 @@ import numpy as np
 from mobitasc.errors import SimConfigError
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
 from mobitasc.robots import ARM_JOINTS, ARRANGEMENTS, load_arrangement
-from mobitasc.sim._kernels import (
-    all_finite,
-    any_greater,
-    base_force_kernel,
-    base_state_kernel,
-    cup_kernel,
-    log_kernel,
-    plate_wrench_kernel,
-    step_kernel,
-    weld_force_kernel,
-)
+from mobitasc.jit import choose
+from mobitasc.sim._kernels import all_finite, any_greater
 from mobitasc.sim.base_drive import (
     BaseDrive,
     BaseDriveConfig,
@@ -53,6 +44,7 @@ from mobitasc.sim.base_drive import (
     WheelKinematics,
 )
 from mobitasc.sim.faults import FaultInjector, FaultsConfig
+from mobitasc.sim.gripper import GripperConfig, VacuumGripper
 from mobitasc.sim.paths import (
     BasePath,
     FigureEight,
@@ -63,7 +55,7 @@ from mobitasc.sim.paths import (
     ShuttlePath,
 )
 from mobitasc.sim.safety import SafetyMonitor
-from mobitasc.sim.scene import CAN_BITS, HELD_CAN_CONAFFINITY, SceneConfig, build_scene
+from mobitasc.sim.scene import CAN_BITS, SceneConfig, build_scene
 from mobitasc.sim.sensors import (
     Camera,
     CameraConfig,
@@ -73,40 +65,29 @@ from mobitasc.sim.sensors import (
     ImuConfig,
     WheelEncoder,
     WheelEncoderConfig,
+    plate_wrench_step,
 )
 from mobitasc.sim.servo import JointServo, ServoConfig
-from mobitasc.sim.validate import check_positive, check_range
+from mobitasc.sim.step_inputs import StepInputs
+from mobitasc.sim.truth import Truth, log_row_step, pose
+from mobitasc.sim.validate import check_range
 
 PATHS = ("auto", "figure_eight", "random", "shuttle", "none")
 HOME = tuple(
     math.radians(a) for a in (0.0, -130.0, 30.0, 0.0, 40.0, 0.0, 135.0)
 )  # rad, a pose clear of everything
-_EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-# eq_data of a weld: anchor (0:3), relative pose position (3:6) and quaternion (6:10), torque
-# scale (10) and the flag that makes MuJoCo take the relative pose from qpos0 (11).
-_RELPOSE_FROM_QPOS0 = 11
 
 
-@dataclasses.dataclass(frozen=True)
-class GripperConfig:
-    """The vacuum gripper: it grips a can whose top face is at the cup, and lets go when overloaded."""
+def every_finite(values: np.ndarray) -> bool:
+    return bool(np.isfinite(values).all())
 
-    holding_force_limit: float = (
-        15.0  # N, the weld lets go above this constraint force, (0, 500]
-    )
-    capture_distance: float = (
-        0.005  # m, cup lip to the can's top face (either side), (0, 0.05]
-    )
-    capture_offset: float = 0.012  # m, TCP to the can's axis, (0, 0.05]
-    capture_angle: float = (
-        0.2  # rad, between the tool axis and the can's downward axis, (0, 1.5]
-    )
 
-    def __post_init__(self):
-        check_positive("gripper.holding_force_limit", self.holding_force_limit, 500.0)
-        check_positive("gripper.capture_distance", self.capture_distance, 0.05)
-        check_positive("gripper.capture_offset", self.capture_offset, 0.05)
-        check_positive("gripper.capture_angle", self.capture_angle, 1.5)
+def some_greater(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool((a > b).any())
+
+
+_all_finite = choose(all_finite, every_finite)
+_any_greater = choose(any_greater, some_greater)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,44 +149,6 @@ class SimConfig:
         for i, v in enumerate(self.initial_base_pose):
             check_range(f"initial_base_pose[{i}]", v, -50.0, 50.0)
         check_range("truth_rate", self.truth_rate, 1.0, 1000.0)
-
-
-@dataclasses.dataclass(frozen=True)
-class Truth:
-    """The world's true state at one instant (never shown to the controller)."""
-
-    time: float
-    base_pose: np.ndarray  # (x, y, psi), world
-    base_velocity: np.ndarray  # (vx, vy, wz), world
-    base_acceleration: np.ndarray  # (ax, ay, alpha), world
-    base_twist: np.ndarray  # (vx, vy, wz), body frame
-    arm_q: np.ndarray
-    arm_qdot: np.ndarray
-    arm_setpoint: np.ndarray  # the servo's position setpoint
-    tcp: np.ndarray  # 4x4 world pose of the TCP
-    plate: np.ndarray  # 4x4 world pose of the plate (F/T) frame
-    plate_corner: np.ndarray  # 4x4 world pose of f1
-    can_positions: np.ndarray  # (n, 3) centres, world
-    can_quaternions: np.ndarray  # (n, 4) w, x, y, z
-    can_radii: np.ndarray
-    can_heights: np.ndarray
-    held_can: int | None
-    wrench: (
-        np.ndarray
-    )  # plate wrench on the sensor without offset and noise, plate frame
-    ft_offset: np.ndarray
-    imu_bias: np.ndarray  # (ax, ay, wz) bias now
-    camera_delay: float  # this episode's processing delay, s
-
-
-_IDENTITY = np.eye(4)
-
-
-def _pose(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
-    out = _IDENTITY.copy()  # np.eye is slow for what it does, and truth() makes three a period
-    out[:3, :3] = xmat.reshape(3, 3)
-    out[:3, 3] = xpos
-    return out
 
 
 class SimWorld:
@@ -286,37 +229,27 @@ class SimWorld:
         self.injector = FaultInjector(config.faults, seed)
         self.safety = SafetyMonitor()
 
+        self.gripper = VacuumGripper(config.gripper, self.model, self.data, scene)
+        self.inputs = StepInputs(self.model, self.data, scene, self.servo.rows)
+
         # Index look-ups done once; the arm joints' addresses as slices where they are contiguous.
-        self._base_qpos = np.asarray(scene.base_qpos, np.intp)
-        self._base_dof = np.asarray(scene.base_dof, np.intp)
         self._aq = self._as_slice(scene.arm_qpos)
         self._ad = self._as_slice(scene.arm_dof)
-        self._ctrl = np.asarray(scene.arm_actuators, np.intp)
-        self._base_acc = np.zeros(
-            self.model.nv
-        )  # the base's acceleration as a full qacc vector
-        self._mass_acc = np.zeros(self.model.nv)
         # MjData's arrays keep their buffers for its lifetime; each attribute read builds a new view.
         d = self.data
-        self._qpos, self._qvel, self._ctrl_array = d.qpos, d.qvel, d.ctrl
-        self._servo_rows = self.servo.rows
-        self._qfrc_applied, self._qfrc_bias = d.qfrc_applied, d.qfrc_bias
+        self._qpos = d.qpos
         self._xpos, self._xmat, self._xquat = d.xpos, d.xmat, d.xquat
         self._warning_number = d.warning.number
         self._can_bodies = np.array(scene.can_body)
         self._can_radii = np.array([c.radius for c in scene.cans])
         self._can_heights = np.array([c.height for c in scene.cans])
-        self._plate_root = int(self.model.body_rootid[scene.plate_body])
         # The F/T sensor's inputs (plate_wrench): the plate's cfrc_int row, the plate subtree's
         # centre of mass, the site's origin and its rotation transposed.
+        plate_root = int(self.model.body_rootid[scene.plate_body])
         self._plate_cfrc = d.cfrc_int[scene.plate_body]
-        self._plate_com = d.subtree_com[self._plate_root]
+        self._plate_com = d.subtree_com[plate_root]
         self._ft_origin = d.site_xpos[scene.ft_site]
         self._ft_rot_t = d.site_xmat[scene.ft_site].reshape(3, 3).T
-        # The gripper's look at the cup (_can_at_cup): half the cans' heights and the capture limits.
-        g = config.gripper
-        self._can_half_heights = np.array([0.5 * c.height for c in scene.cans])
-        self._capture_limits = np.array([g.capture_distance, g.capture_offset, g.capture_angle])
         # log_sample's inputs: the TCP's and the plate corner's positions, the corner's rotation transposed.
         corner = scene.link_body["plate_corner"]
         self._tcp_position = self._xpos[scene.tcp_body]
@@ -324,11 +257,6 @@ class SimWorld:
         self._corner_rot_t = self._xmat[corner].reshape(3, 3).T
         self._truth_every = max(1, round(1.0 / (config.truth_rate * self.dt)))
         self.reset()
-        # The gripper's kernels run first when the gripper is switched on and when it first holds a
-        # can; their first call loads the compiled code (milliseconds): here, not in the middle of a
-        # real-time episode (the EGM link). Both only read the state.
-        self._can_at_cup()
-        weld_force_kernel(d.efc_type, d.efc_id, d.efc_force, d.nefc, _EQUALITY, 0)
 
     def _make_path(self, rng: np.random.Generator) -> BasePath | None:
         kind = self.config.path
@@ -364,6 +292,7 @@ class SimWorld:
         self.ft.reset(ft_rng)
         self.injector.reset(self)
         self.safety.reset(self)
+        self.gripper.reset()
         self.drive.reset()
         d.qpos[self._aq] = self.home
         for can, adr, geom in zip(scene.cans, scene.can_qpos, scene.can_geom):
@@ -371,7 +300,7 @@ class SimWorld:
             d.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
             m.geom_conaffinity[geom] = CAN_BITS[1]
         self.servo.reset(self.home)
-        self._write_step(self.drive.prepare(0.0), 0)
+        self.inputs.write(self.drive.prepare(0.0), 0)
         mujoco.mj_forward(m, d)
         self.step_index = 0
         self.time = 0.0
@@ -386,14 +315,8 @@ class SimWorld:
         self.faults: list[
             tuple[float, str]
         ] = []  # runtime faults that the world survived
-        self.events: list[tuple[float, str]] = []  # gripper events
         self.wrench = None  # latest delivered F/T reading
         self.true_wrench = self.plate_wrench()
-        self.gripper_on = False
-        self._gripper_tripped = (
-            False  # released by overload: needs an off/on to grip again
-        )
-        self.held_can: int | None = None
         self._warnings = d.warning.number.copy()
         # The step of each one's next sample: IMU, encoder, camera, truth row (never without recording).
         self._due = [
@@ -402,28 +325,25 @@ class SimWorld:
         ]
         self._next_event = 0
 
-    # ----------------------------------------------------------------- stepping
-    def _write_step(self, state: np.ndarray, substep: int) -> None:
-        """The inputs of a physics step: the base state, the servo's controls of ``substep``, the base force."""
-        step_kernel(
-            state,
-            self._qpos,
-            self._qvel,
-            self._base_acc,
-            self._base_qpos,
-            self._base_dof,
-            self._ctrl_array,
-            self._ctrl,
-            self._servo_rows,
-            substep,
-        )
-        # M a + bias on the base rows (M includes the large armature): the base accelerates as
-        # prescribed whatever rests on it (see base_drive). M and the bias are the previous step's.
-        mujoco.mj_mulM(self.model, self.data, self._mass_acc, self._base_acc)
-        base_force_kernel(
-            self._mass_acc, self._qfrc_bias, self._qfrc_applied, self._base_dof
-        )
+    # ----------------------------------------------------------------- the gripper's state
+    @property
+    def held_can(self) -> int | None:
+        return self.gripper.held_can
 
+    @property
+    def gripper_on(self) -> bool:
+        return self.gripper.on
+
+    @property
+    def events(self) -> list[tuple[float, str]]:
+        """The gripper's events (time, text)."""
+        return self.gripper.events
+
+    def holding_force(self) -> float:
+        """Norm of the weld's constraint force on the held can (N), 0 when nothing is held."""
+        return self.gripper.holding_force()
+
+    # ----------------------------------------------------------------- stepping
     def advance(self, command: Command) -> list[Measurement]:
         """Apply a command for one control period; returns the measurements that arrived in it."""
         if self.servo.set_reference(command.qdot):
@@ -433,9 +353,9 @@ class SimWorld:
         if not self.drive.command(command.base_twist):
             self.faults.append((self.time, "non-finite base twist, used 0"))
         if command.gripper_on is not None:
-            self._switch_gripper(bool(command.gripper_on))
+            self.gripper.switch(bool(command.gripper_on), self.time)
         m, d, dt = self.model, self.data, self.dt
-        drive, write_step = self.drive, self._write_step
+        drive, write_step = self.drive, self.inputs.write
         for k in range(self.substeps):
             t = self.step_index * dt
             state = drive.prepare(t)
@@ -452,11 +372,9 @@ class SimWorld:
         # Then bring positions to the end of the period, so that the feedback, the truth and the
         # gripper's look at the cup all see one instant. The base force waits for the next step,
         # whose write at this same time sets it (M and the bias are unchanged until then).
-        base_state_kernel(
-            drive.prepare(self.time), self._qpos, self._qvel, self._base_acc, self._base_qpos, self._base_dof
-        )
+        self.inputs.write_base_state(drive.prepare(self.time))
         mujoco.mj_kinematics(m, d)
-        self._update_gripper()
+        self.gripper.update(self.time)
         self.injector.after_period(self)
         self.safety.observe(self)
         return self._deliver()
@@ -483,7 +401,7 @@ class SimWorld:
         self._next_event = min(due)
 
     def _push(self, measurement: Measurement) -> None:
-        if not all_finite(measurement.values):
+        if not _all_finite(measurement.values):
             self.faults.append(
                 (self.time, f"non-finite {measurement.sensor} reading dropped")
             )
@@ -511,7 +429,7 @@ class SimWorld:
 
     def _check_physics(self) -> None:
         numbers = self._warning_number
-        if any_greater(numbers, self._warnings):
+        if _any_greater(numbers, self._warnings):
             names = [
                 mujoco.mjtWarning(i).name
                 for i in np.flatnonzero(numbers > self._warnings)
@@ -527,7 +445,7 @@ class SimWorld:
         a spatial force at the subtree's centre of mass in world axes) of the last physics step.
         """
         mujoco.mj_rnePostConstraint(self.model, self.data)
-        return plate_wrench_kernel(
+        return plate_wrench_step(
             self._plate_cfrc, self._plate_com, self._ft_origin, self._ft_rot_t, np.empty(6)
         )
 
@@ -535,74 +453,6 @@ class SimWorld:
         wrench = self.plate_wrench()
         self.true_wrench = wrench
         self._push(self.ft.sample(t_capture, wrench))
-
-    # ----------------------------------------------------------------- gripper
-    def _switch_gripper(self, on: bool) -> None:
-        if not on:
-            if self.held_can is not None:
-                self._release("released")
-            self._gripper_tripped = False
-        self.gripper_on = on
-
-    def _release(self, why: str) -> None:
-        scene = self.scene
-        self.data.eq_active[scene.can_weld[self.held_can]] = 0
-        self.model.geom_conaffinity[scene.can_geom[self.held_can]] = CAN_BITS[1]
-        self.events.append((self.time, f"{why} can {self.held_can}"))
-        self.held_can = None
-
-    def _update_gripper(self) -> None:
-        if not self.gripper_on:
-            return
-        if self.held_can is not None:
-            force = self.holding_force()
-            if force > self.config.gripper.holding_force_limit:
-                self._release(f"overload {force:.1f} N dropped")
-                self._gripper_tripped = True
-            return
-        if not self._gripper_tripped:
-            can = self._can_at_cup()
-            if can is not None:
-                self._attach(can)
-
-    def holding_force(self) -> float:
-        """Norm of the weld's constraint force on the held can (N), 0 when nothing is held."""
-        if self.held_can is None:
-            return 0.0
-        d = self.data
-        # The weld's first three rows: its force.
-        weld = self.scene.can_weld[self.held_can]
-        return weld_force_kernel(d.efc_type, d.efc_id, d.efc_force, d.nefc, _EQUALITY, weld)
-
-    def _can_at_cup(self) -> int | None:
-        """The first can whose top face is at the cup (GripperConfig's capture limits), None for none."""
-        scene = self.scene
-        index = cup_kernel(
-            self._xpos,
-            self._xmat,
-            scene.tcp_body,
-            scene.tool_body,
-            self._can_bodies,
-            self._can_half_heights,
-            self._capture_limits,
-        )
-        return None if index < 0 else index
-
-    def _attach(self, index: int) -> None:
-        m, d, scene = self.model, self.data, self.scene
-        can, tool = scene.can_body[index], scene.tool_body
-        rot_can = d.xmat[can].reshape(3, 3)
-        weld = scene.can_weld[index]
-        # The weld holds the pose the can has now relative to the tool (tool pose in the can frame).
-        m.eq_data[weld, 3:6] = rot_can.T @ (d.xpos[tool] - d.xpos[can])
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, (rot_can.T @ d.xmat[tool].reshape(3, 3)).ravel())
-        m.eq_data[weld, 6:10] = quat
-        m.eq_data[weld, _RELPOSE_FROM_QPOS0] = 0.0
-        d.eq_active[weld] = 1
-        m.geom_conaffinity[scene.can_geom[index]] = HELD_CAN_CONAFFINITY
-        self.held_can = index
-        self.events.append((self.time, f"gripped can {index}"))
 
     # ----------------------------------------------------------------- truth
     def truth(self) -> Truth:
@@ -619,9 +469,9 @@ class SimWorld:
             arm_q=d.qpos[self._aq].copy(),
             arm_qdot=d.qvel[self._ad].copy(),
             arm_setpoint=self.servo.setpoint.copy(),
-            tcp=_pose(xpos[scene.tcp_body], xmat[scene.tcp_body]),
-            plate=_pose(xpos[scene.plate_body], xmat[scene.plate_body]),
-            plate_corner=_pose(xpos[corner], xmat[corner]),
+            tcp=pose(xpos[scene.tcp_body], xmat[scene.tcp_body]),
+            plate=pose(xpos[scene.plate_body], xmat[scene.plate_body]),
+            plate_corner=pose(xpos[corner], xmat[corner]),
             can_positions=xpos[self._can_bodies],
             can_quaternions=self._xquat[self._can_bodies],
             can_radii=self._can_radii.copy(),
@@ -637,7 +487,7 @@ class SimWorld:
         """The few truths an episode logs each period, written into ``out`` (12 values): time; the true
         F/T force (3); base pose x, y, yaw and velocity x, y; the TCP position in the plate corner
         frame (3). The same values as from :meth:`truth`, without building all of it."""
-        return log_kernel(
+        return log_row_step(
             out,
             self.time,
             self.true_wrench,
