@@ -25,43 +25,41 @@ import math
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import Range, bounded, check_fields
 from mobitasc.sim.paths import BasePath
-from mobitasc.sim.validate import check_interval, check_positive, check_range
+from mobitasc.sim.validate import check_pair
+
+
+_WHEEL_XY = Range(-2.0, 2.0, "m")  # a wheel's contact point (x or y) in the body frame
 
 
 @dataclasses.dataclass(frozen=True)
 class BaseDriveConfig:
     """Drive limits and wheel geometry (body frame, origin on the base's vertical axis)."""
 
-    speed_limit: float = 0.6  # m/s, commanded linear speed is clipped to it, (0, 2]
-    yaw_rate_limit: float = 0.5  # rad/s, (0, 3]
-    accel_limit: float = 0.5  # m/s^2, linear acceleration (norm), (0, 5]
-    yaw_accel_limit: float = 1.0  # rad/s^2, (0, 10]
-    time_constant: float = (
-        0.05  # s, of the velocity loop that tracks commanded twists, [0.001, 2]
-    )
+    speed_limit: float = bounded(0.6, 0.0, 2.0, "m/s", "commanded linear speed is clipped to it", low_open=True)
+    yaw_rate_limit: float = bounded(0.5, 0.0, 3.0, "rad/s", "commanded yaw rate is clipped to it", low_open=True)
+    accel_limit: float = bounded(0.5, 0.0, 5.0, "m/s^2", "linear acceleration (norm)", low_open=True)
+    yaw_accel_limit: float = bounded(1.0, 0.0, 10.0, "rad/s^2", "yaw acceleration", low_open=True)
+    time_constant: float = bounded(0.05, 0.001, 2.0, "s", "of the velocity loop that tracks commanded twists")
     wheel_positions: tuple[tuple[float, float], ...] = (
         (0.22, 0.18),
         (0.22, -0.18),
         (-0.22, 0.18),
         (-0.22, -0.18),
     )
-    wheel_radius: float = 0.075  # m, (0, 0.5]
+    wheel_radius: float = bounded(0.075, 0.0, 0.5, "m", "nominal wheel radius", low_open=True)
 
     def __post_init__(self):
-        check_positive("base.speed_limit", self.speed_limit, 2.0)
-        check_positive("base.yaw_rate_limit", self.yaw_rate_limit, 3.0)
-        check_positive("base.accel_limit", self.accel_limit, 5.0)
-        check_positive("base.yaw_accel_limit", self.yaw_accel_limit, 10.0)
-        check_range("base.time_constant", self.time_constant, 0.001, 2.0)
-        check_positive("base.wheel_radius", self.wheel_radius, 0.5)
+        check_fields(self, "base", SimConfigError)
         if len(self.wheel_positions) < 2:
             raise SimConfigError(
                 f"base.wheel_positions: need at least 2 wheels, got {len(self.wheel_positions)}"
             )
         for i, (x, y) in enumerate(self.wheel_positions):
-            check_range(f"base.wheel_positions[{i}][0]", x, -2.0, 2.0)
-            check_range(f"base.wheel_positions[{i}][1]", y, -2.0, 2.0)
+            for axis, value in enumerate((x, y)):
+                if not _WHEEL_XY.contains(value):
+                    raise SimConfigError(f"base.wheel_positions[{i}][{axis}]: {value!r} is not allowed; expected {_WHEEL_XY.allowed()}")
         if (
             np.linalg.matrix_rank(wheel_matrix(np.array(self.wheel_positions, float)))
             < 3
@@ -80,14 +78,14 @@ class StartPoseConfig:
     that the base follows the same path from another start. Zero ranges give the nominal start.
     """
 
-    x_range: tuple[float, float] = (0.0, 0.0)  # m, offset of x, within [-0.1, 0.1]
-    y_range: tuple[float, float] = (0.0, 0.0)  # m, offset of y, within [-0.1, 0.1]
-    yaw_range: tuple[float, float] = (0.0, 0.0)  # rad, offset of the heading, within [-0.3, 0.3]
+    x_range: tuple[float, float] = bounded((0.0, 0.0), -0.1, 0.1, "m", "(min, max) offset of x")
+    y_range: tuple[float, float] = bounded((0.0, 0.0), -0.1, 0.1, "m", "(min, max) offset of y")
+    yaw_range: tuple[float, float] = bounded((0.0, 0.0), -0.3, 0.3, "rad", "(min, max) offset of the heading")
 
     def __post_init__(self):
-        check_interval("start_pose.x_range", self.x_range, -0.1, 0.1)
-        check_interval("start_pose.y_range", self.y_range, -0.1, 0.1)
-        check_interval("start_pose.yaw_range", self.yaw_range, -0.3, 0.3)
+        check_fields(self, "start_pose", SimConfigError)
+        for name in ("x_range", "y_range", "yaw_range"):
+            check_pair(f"start_pose.{name}", getattr(self, name))
 
     def draw(self, rng: np.random.Generator) -> np.ndarray:
         """One episode's offset (x, y, yaw)."""

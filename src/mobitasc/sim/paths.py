@@ -18,9 +18,10 @@ import math
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import Range, bounded, check_fields
 from mobitasc.jit import choose
 from mobitasc.sim._kernels import random_path_kernel, warp_kernel
-from mobitasc.sim.validate import check_positive, check_range
+from mobitasc.sim.validate import check_pair
 
 
 def eased_time(t: float, start: float, ramp: float) -> tuple[float, float, float]:
@@ -104,28 +105,18 @@ class FigureEightConfig:
     base's nominal pose, speeds up to about 0.14 m/s and accelerations up to about 0.33 m/s^2.
     """
 
-    center: tuple[float, float] = (0.42, 0.22)  # m, world
-    amplitude: tuple[float, float] = (0.07, 0.05)  # m, (ax, ay), each in [0, 0.5]
-    period: float = 5.0  # s for one figure-eight, [1, 600]
-    yaw: float = 0.0  # rad, mean heading, [-pi, pi]
-    yaw_amplitude: float = 0.05  # rad, heading swing with the x motion, [0, 0.5]
-    start_time: float = 0.0  # s, the base rests before, [0, 3600]
-    ramp_time: float = 2.0  # s, easing in, (0, 60]
-    speed_limit: float = 0.3  # m/s, the path is refused above it, (0, 0.6]
-    accel_limit: float = 0.5  # m/s^2, the path is refused above it, (0, 2]
+    center: tuple[float, float] = bounded((0.42, 0.22), -10.0, 10.0, "m", "world (x, y)")
+    amplitude: tuple[float, float] = bounded((0.07, 0.05), 0.0, 0.5, "m", "(ax, ay)")
+    period: float = bounded(5.0, 1.0, 600.0, "s", "for one figure-eight")
+    yaw: float = bounded(0.0, -math.pi, math.pi, "rad", "mean heading")
+    yaw_amplitude: float = bounded(0.05, 0.0, 0.5, "rad", "heading swing with the x motion")
+    start_time: float = bounded(0.0, 0.0, 3600.0, "s", "the base rests before")
+    ramp_time: float = bounded(2.0, 0.0, 60.0, "s", "easing in", low_open=True)
+    speed_limit: float = bounded(0.3, 0.0, 0.6, "m/s", "the path is refused above it", low_open=True)
+    accel_limit: float = bounded(0.5, 0.0, 2.0, "m/s^2", "the path is refused above it", low_open=True)
 
     def __post_init__(self):
-        check_range("figure_eight.center[0]", self.center[0], -10.0, 10.0)
-        check_range("figure_eight.center[1]", self.center[1], -10.0, 10.0)
-        check_range("figure_eight.amplitude[0]", self.amplitude[0], 0.0, 0.5)
-        check_range("figure_eight.amplitude[1]", self.amplitude[1], 0.0, 0.5)
-        check_range("figure_eight.period", self.period, 1.0, 600.0)
-        check_range("figure_eight.yaw", self.yaw, -math.pi, math.pi)
-        check_range("figure_eight.yaw_amplitude", self.yaw_amplitude, 0.0, 0.5)
-        check_range("figure_eight.start_time", self.start_time, 0.0, 3600.0)
-        check_positive("figure_eight.ramp_time", self.ramp_time, 60.0)
-        check_positive("figure_eight.speed_limit", self.speed_limit, 0.6)
-        check_positive("figure_eight.accel_limit", self.accel_limit, 2.0)
+        check_fields(self, "figure_eight", SimConfigError)
 
 
 class FigureEight(BasePath):
@@ -178,37 +169,21 @@ class RandomPathConfig:
     (sums of |A| w^k, which hold for every t) stay within the configured values.
     """
 
-    center: tuple[float, float] = (0.42, 0.22)  # m, world, where the path starts
-    radius: float = 0.07  # m, largest excursion from the centre per axis, (0, 0.5]
-    yaw: float = 0.0  # rad, starting heading, [-pi, pi]
-    yaw_amplitude: float = 0.05  # rad, largest yaw excursion, [0, 0.5]
-    terms: int = 4  # sinusoids per coordinate, 1-12
-    frequency_range: tuple[float, float] = (0.1, 0.5)  # Hz, within (0, 2]
-    start_time: float = 0.0  # s, [0, 3600]
-    ramp_time: float = 2.0  # s, (0, 60]
-    speed_limit: float = 0.2  # m/s, (0, 0.6]
-    accel_limit: float = 0.4  # m/s^2, (0, 2]
-    yaw_rate_limit: float = 0.3  # rad/s, (0, 0.5]
+    center: tuple[float, float] = bounded((0.42, 0.22), -10.0, 10.0, "m", "world (x, y), where the path starts")
+    radius: float = bounded(0.07, 0.0, 0.5, "m", "largest excursion from the centre per axis", low_open=True)
+    yaw: float = bounded(0.0, -math.pi, math.pi, "rad", "starting heading")
+    yaw_amplitude: float = bounded(0.05, 0.0, 0.5, "rad", "largest yaw excursion")
+    terms: int = bounded(4, 1, 12, "", "sinusoids per coordinate")
+    frequency_range: tuple[float, float] = bounded((0.1, 0.5), 0.0, 2.0, "Hz", "(min, max) of the drawn frequencies", low_open=True)
+    start_time: float = bounded(0.0, 0.0, 3600.0, "s", "the base rests before")
+    ramp_time: float = bounded(2.0, 0.0, 60.0, "s", "easing in", low_open=True)
+    speed_limit: float = bounded(0.2, 0.0, 0.6, "m/s", "the amplitudes are scaled under it", low_open=True)
+    accel_limit: float = bounded(0.4, 0.0, 2.0, "m/s^2", "the amplitudes are scaled under it", low_open=True)
+    yaw_rate_limit: float = bounded(0.3, 0.0, 0.5, "rad/s", "the yaw amplitudes are scaled under it", low_open=True)
 
     def __post_init__(self):
-        check_range("random_path.center[0]", self.center[0], -10.0, 10.0)
-        check_range("random_path.center[1]", self.center[1], -10.0, 10.0)
-        check_positive("random_path.radius", self.radius, 0.5)
-        check_range("random_path.yaw", self.yaw, -math.pi, math.pi)
-        check_range("random_path.yaw_amplitude", self.yaw_amplitude, 0.0, 0.5)
-        check_range("random_path.terms", self.terms, 1, 12)
-        check_positive("random_path.frequency_range[0]", self.frequency_range[0], 2.0)
-        check_range(
-            "random_path.frequency_range[1]",
-            self.frequency_range[1],
-            self.frequency_range[0],
-            2.0,
-        )
-        check_range("random_path.start_time", self.start_time, 0.0, 3600.0)
-        check_positive("random_path.ramp_time", self.ramp_time, 60.0)
-        check_positive("random_path.speed_limit", self.speed_limit, 0.6)
-        check_positive("random_path.accel_limit", self.accel_limit, 2.0)
-        check_positive("random_path.yaw_rate_limit", self.yaw_rate_limit, 0.5)
+        check_fields(self, "random_path", SimConfigError)
+        check_pair("random_path.frequency_range", self.frequency_range)
 
 
 class RandomSmoothPath(BasePath):
@@ -274,8 +249,10 @@ class CirclePath(BasePath):
         rate: float = 0.5,
         phase: float = 0.0,
     ):
-        check_positive("circle.radius", radius, 5.0)
-        check_range("circle.rate", rate, -2.0, 2.0)
+        for key, value, allowed in (("circle.radius", radius, Range(0.0, 5.0, "m", low_open=True)),
+                                    ("circle.rate", rate, Range(-2.0, 2.0, "rad/s"))):
+            if not allowed.contains(value):
+                raise SimConfigError(f"{key}: {value!r} is not allowed; expected {allowed.allowed()}")
         self.center, self.radius, self.rate, self.phase = (
             (float(center[0]), float(center[1])),
             radius,
@@ -338,23 +315,16 @@ class ShuttleConfig:
     (y <= 0.27). At 0.1 m/s and 0.4 m/s^2 each cruise lasts 1.7 s and each turnaround 1 s.
     """
 
-    center: tuple[float, float] = (0.47, 0.20)  # m, world, the middle of the line
-    direction: float = 0.6  # rad, world angle of the line, [-pi, pi]
-    length: float = 0.24  # m, end to end, (0, 2]
-    speed: float = 0.1  # m/s, cruise speed, (0, 0.6]
-    accel: float = 0.4  # m/s^2, peak of the speed-up and the turnarounds, (0, 2]
-    yaw: float = 0.0  # rad, constant heading, [-pi, pi]
-    start_time: float = 2.0  # s, the base rests before, [0, 3600]
+    center: tuple[float, float] = bounded((0.47, 0.20), -10.0, 10.0, "m", "world (x, y), the middle of the line")
+    direction: float = bounded(0.6, -math.pi, math.pi, "rad", "world angle of the line")
+    length: float = bounded(0.24, 0.0, 2.0, "m", "end to end", low_open=True)
+    speed: float = bounded(0.1, 0.0, 0.6, "m/s", "cruise speed", low_open=True)
+    accel: float = bounded(0.4, 0.0, 2.0, "m/s^2", "peak of the speed-up and the turnarounds", low_open=True)
+    yaw: float = bounded(0.0, -math.pi, math.pi, "rad", "constant heading")
+    start_time: float = bounded(2.0, 0.0, 3600.0, "s", "the base rests before")
 
     def __post_init__(self):
-        check_range("shuttle.center[0]", self.center[0], -10.0, 10.0)
-        check_range("shuttle.center[1]", self.center[1], -10.0, 10.0)
-        check_range("shuttle.direction", self.direction, -math.pi, math.pi)
-        check_positive("shuttle.length", self.length, 2.0)
-        check_positive("shuttle.speed", self.speed, 0.6)
-        check_positive("shuttle.accel", self.accel, 2.0)
-        check_range("shuttle.yaw", self.yaw, -math.pi, math.pi)
-        check_range("shuttle.start_time", self.start_time, 0.0, 3600.0)
+        check_fields(self, "shuttle", SimConfigError)
         turn = _TURN_OVERSHOOT * self.speed**2 / self.accel
         if self.length <= 2 * turn:
             raise SimConfigError(

@@ -25,8 +25,9 @@ import mujoco
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import bounded, check_fields
 from mobitasc.robots import ARM_JOINTS, BASE_JOINTS, Robot
-from mobitasc.sim.validate import check_interval, check_positive, check_range
+from mobitasc.sim.validate import check_pair
 
 ARM_BITS = (1, 0)
 ENV_BITS = (2, 1)
@@ -46,23 +47,20 @@ ARM_ROOT = "yumi_body"
 class CanConfig:
     """The cans standing on the pick-up stand; radius and height are drawn per episode (uniform)."""
 
-    count: int = 3  # cans in a row on the stand, 1-6
-    radius_range: tuple[float, float] = (0.030, 0.040)  # m, within [0.02, 0.05]
-    height_range: tuple[float, float] = (0.09, 0.13)  # m, within [0.05, 0.20]
-    mass: float = 0.35  # kg, (0, 2]
-    spacing: float = (
-        0.09  # m between can axes along x, at least twice the largest radius plus 5 mm
-    )
-    friction: float = 0.8  # sliding friction coefficient, (0, 2]
+    count: int = bounded(3, 1, 6, "", "cans in a row on the stand")
+    radius_range: tuple[float, float] = bounded((0.030, 0.040), 0.02, 0.05, "m", "(min, max) of the drawn radius")
+    height_range: tuple[float, float] = bounded((0.09, 0.13), 0.05, 0.20, "m", "(min, max) of the drawn height")
+    mass: float = bounded(0.35, 0.0, 2.0, "kg", "each can", low_open=True)
+    spacing: float = bounded(0.09, 0.0, 1.0, "m", "between can axes along x, at least twice the largest radius plus 5 mm", low_open=True)
+    friction: float = bounded(0.8, 0.0, 2.0, "", "sliding friction coefficient", low_open=True)
 
     def __post_init__(self):
-        check_range("cans.count", self.count, 1, 6)
-        check_interval("cans.radius_range", self.radius_range, 0.02, 0.05)
-        check_interval("cans.height_range", self.height_range, 0.05, 0.20)
-        check_positive("cans.mass", self.mass, 2.0)
-        check_range("cans.spacing", self.spacing, 2 * self.radius_range[1] + 0.005, 1.0)
-        check_positive("cans.friction", self.friction, 2.0)
-
+        check_fields(self, "cans", SimConfigError)
+        check_pair("cans.radius_range", self.radius_range)
+        check_pair("cans.height_range", self.height_range)
+        closest = 2 * self.radius_range[1] + 0.005
+        if self.spacing < closest:
+            raise SimConfigError(f"cans.spacing: {self.spacing!r} is not allowed; expected at least {closest:g} m (twice the largest radius plus 5 mm)")
 
 @dataclasses.dataclass(frozen=True)
 class StandConfig:
@@ -73,52 +71,34 @@ class StandConfig:
     down at the can tops (x 0.18-0.38, z 0.14-0.19) solve with joint margins above 25 degrees.
     """
 
-    center: tuple[float, float] = (
-        0.28,
-        0.60,
-    )  # m, top centre (x, y) in the arm mounting frame
-    top: float = (
-        0.05  # m, top surface height above the arm mounting surface, [-0.3, 0.3]
-    )
-    size: tuple[float, float] = (0.32, 0.09)  # m, top extent (x, y), each in (0, 1]
-    thickness: float = 0.02  # m, top slab thickness, (0, 0.1]
+    center: tuple[float, float] = bounded((0.28, 0.60), -1.0, 1.0, "m", "top centre (x, y) in the arm mounting frame")
+    top: float = bounded(0.05, -0.3, 0.3, "m", "top surface height above the arm mounting surface")
+    size: tuple[float, float] = bounded((0.32, 0.09), 0.0, 1.0, "m", "top extent (x, y)", low_open=True)
+    thickness: float = bounded(0.02, 0.0, 0.1, "m", "top slab thickness", low_open=True)
 
     def __post_init__(self):
-        check_range("stand.center[0]", self.center[0], -1.0, 1.0)
-        check_range("stand.center[1]", self.center[1], -1.0, 1.0)
-        check_range("stand.top", self.top, -0.3, 0.3)
-        check_positive("stand.size[0]", self.size[0], 1.0)
-        check_positive("stand.size[1]", self.size[1], 1.0)
-        check_positive("stand.thickness", self.thickness, 0.1)
-
+        check_fields(self, "stand", SimConfigError)
 
 @dataclasses.dataclass(frozen=True)
 class SceneConfig:
     """Physics options and the parts of the scene that are not in the robot description."""
 
     # 2 ms: the F/T ripple, contact forces and episode metrics stay those of 1 ms at half the cost.
-    timestep: float = 0.002  # s, physics step, (0, 0.002]
-    arm_kp: float = 400.0  # N m/rad, joint position servo stiffness, (0, 1e5]
-    arm_kv: float = (
-        40.0  # N m s/rad, joint servo damping (of absolute velocity), (0, 1e4]
-    )
-    arm_armature: float = 0.05  # kg m^2, reflected rotor inertia per arm joint, [0, 10]
+    timestep: float = bounded(0.002, 0.0, 0.002, "s", "physics step", low_open=True)
+    arm_kp: float = bounded(400.0, 0.0, 1e5, "N m/rad", "joint position servo stiffness", low_open=True)
+    arm_kv: float = bounded(40.0, 0.0, 1e4, "N m s/rad", "joint servo damping (of absolute velocity)", low_open=True)
+    arm_armature: float = bounded(0.05, 0.0, 10.0, "kg m^2", "reflected rotor inertia per arm joint")
     # The base is a prescribed motion: this armature makes contact forces of a few newtons move it
     # by next to nothing while the drive imposes its acceleration (see base_drive). Not more: the
     # solver's tolerance scales with the model's mean inertia, and at 1e6 the contact forces (the F/T
     # reading of a resting can) turn noisy, 0.08 N std against 0.7 mN.
-    base_armature: float = 1e4  # kg or kg m^2, [1e2, 1e5]
-    plate_friction: float = 0.6  # friction of plate, borders and stand, (0, 2]
+    base_armature: float = bounded(1e4, 1e2, 1e5, "kg or kg m^2", "the base joints' armature")
+    plate_friction: float = bounded(0.6, 0.0, 2.0, "", "friction of plate, borders and stand", low_open=True)
     cans: CanConfig = CanConfig()
     stand: StandConfig = StandConfig()
 
     def __post_init__(self):
-        check_positive("scene.timestep", self.timestep, 0.002)
-        check_positive("scene.arm_kp", self.arm_kp, 1e5)
-        check_positive("scene.arm_kv", self.arm_kv, 1e4)
-        check_range("scene.arm_armature", self.arm_armature, 0.0, 10.0)
-        check_range("scene.base_armature", self.base_armature, 1e2, 1e5)
-        check_positive("scene.plate_friction", self.plate_friction, 2.0)
+        check_fields(self, "scene", SimConfigError)
 
 
 @dataclasses.dataclass(frozen=True)

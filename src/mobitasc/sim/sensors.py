@@ -17,11 +17,12 @@ import math
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import bounded, check_fields
 from mobitasc.interface import Measurement
 from mobitasc.jit import choose
 from mobitasc.sim._kernels import encoder_kernel, ft_kernel, imu_kernel, imu_true_kernel, plate_wrench_kernel
 from mobitasc.sim.base_drive import WheelKinematics
-from mobitasc.sim.validate import check_interval, check_range
+from mobitasc.sim.validate import check_pair
 
 
 def imu_true(state, mount, out):
@@ -108,85 +109,51 @@ plate_wrench_step = choose(plate_wrench_kernel, plate_wrench)
 class ImuConfig:
     """6-DOF IMU aligned with the base; the controller gets (ax, ay) body-frame and the yaw rate."""
 
-    rate: float = 100.0  # Hz, [1, 1000]
-    delay: float = 0.002  # s, capture to arrival, [0, 0.5]
-    accel_noise: float = 0.02  # m/s^2, white noise std per sample, [0, 5]
-    gyro_noise: float = 0.002  # rad/s, [0, 1]
-    accel_bias: float = 0.05  # m/s^2, std of the initial bias, [0, 5]
-    gyro_bias: float = 0.005  # rad/s, [0, 1]
-    accel_bias_walk: float = (
-        0.002  # m/s^2/sqrt(s), random-walk density of the bias, [0, 1]
-    )
-    gyro_bias_walk: float = 0.0002  # rad/s/sqrt(s), [0, 0.1]
+    rate: float = bounded(100.0, 1.0, 1000.0, "Hz", "samples per second")
+    delay: float = bounded(0.002, 0.0, 0.5, "s", "capture to arrival")
+    accel_noise: float = bounded(0.02, 0.0, 5.0, "m/s^2", "white noise std per sample")
+    gyro_noise: float = bounded(0.002, 0.0, 1.0, "rad/s", "white noise std per sample")
+    accel_bias: float = bounded(0.05, 0.0, 5.0, "m/s^2", "std of the initial bias")
+    gyro_bias: float = bounded(0.005, 0.0, 1.0, "rad/s", "std of the initial bias")
+    accel_bias_walk: float = bounded(0.002, 0.0, 1.0, "m/s^2/sqrt(s)", "random-walk density of the bias")
+    gyro_bias_walk: float = bounded(0.0002, 0.0, 0.1, "rad/s/sqrt(s)", "random-walk density of the bias")
 
     def __post_init__(self):
-        check_range("imu.rate", self.rate, 1.0, 1000.0)
-        check_range("imu.delay", self.delay, 0.0, 0.5)
-        check_range("imu.accel_noise", self.accel_noise, 0.0, 5.0)
-        check_range("imu.gyro_noise", self.gyro_noise, 0.0, 1.0)
-        check_range("imu.accel_bias", self.accel_bias, 0.0, 5.0)
-        check_range("imu.gyro_bias", self.gyro_bias, 0.0, 1.0)
-        check_range("imu.accel_bias_walk", self.accel_bias_walk, 0.0, 1.0)
-        check_range("imu.gyro_bias_walk", self.gyro_bias_walk, 0.0, 0.1)
+        check_fields(self, "imu", SimConfigError)
 
 
 @dataclasses.dataclass(frozen=True)
 class WheelEncoderConfig:
     """Wheel drive and steering encoders; the base computer turns them into a body twist."""
 
-    rate: float = 20.0  # Hz, [1, 1000]
-    delay: float = 0.01  # s, [0, 0.5]
-    speed_noise: float = 0.01  # rad/s, wheel speed noise std, [0, 1]
-    steer_noise: float = 0.002  # rad, steering angle noise std, [0, 0.2]
-    counts_per_rev: int = (
-        8192  # drive encoder counts per wheel revolution (0: no quantization), [0, 1e7]
-    )
-    steer_counts_per_rev: int = (
-        16384  # steering encoder counts (0: no quantization), [0, 1e7]
-    )
-    radius_error: float = 0.002  # relative std of each wheel's true radius against the nominal (a scale bias), [0, 0.1]
+    rate: float = bounded(20.0, 1.0, 1000.0, "Hz", "samples per second")
+    delay: float = bounded(0.01, 0.0, 0.5, "s", "capture to arrival")
+    speed_noise: float = bounded(0.01, 0.0, 1.0, "rad/s", "wheel speed noise std")
+    steer_noise: float = bounded(0.002, 0.0, 0.2, "rad", "steering angle noise std")
+    counts_per_rev: int = bounded(8192, 0, 1e7, "", "drive encoder counts per wheel revolution (0: no quantization)")
+    steer_counts_per_rev: int = bounded(16384, 0, 1e7, "", "steering encoder counts per revolution (0: no quantization)")
+    radius_error: float = bounded(0.002, 0.0, 0.1, "", "relative std of each wheel's true radius against the nominal (a scale bias)")
 
     def __post_init__(self):
-        check_range("wheel.rate", self.rate, 1.0, 1000.0)
-        check_range("wheel.delay", self.delay, 0.0, 0.5)
-        check_range("wheel.speed_noise", self.speed_noise, 0.0, 1.0)
-        check_range("wheel.steer_noise", self.steer_noise, 0.0, 0.2)
-        check_range("wheel.counts_per_rev", self.counts_per_rev, 0, 1e7)
-        check_range("wheel.steer_counts_per_rev", self.steer_counts_per_rev, 0, 1e7)
-        check_range("wheel.radius_error", self.radius_error, 0.0, 0.1)
-
+        check_fields(self, "wheel", SimConfigError)
 
 @dataclasses.dataclass(frozen=True)
 class CameraConfig:
     """Roof camera tracking the base marker: slow, late, sometimes missing."""
 
-    rate: float = 3.0  # Hz, nominal frame rate, [0.5, 25]
-    period_jitter: float = 0.01  # s, std of each frame period, [0, 0.1]
-    delay_range: tuple[float, float] = (
-        0.1,
-        0.4,
-    )  # s, processing delay bounds, within [0, 2]
-    delay_jitter: float = (
-        0.03  # s, std of the per-frame delay around the episode's delay, [0, 0.5]
-    )
-    dropout: float = 0.05  # probability that a frame is lost, [0, 0.9]
-    position_noise: float = 0.003  # m, std, [0, 0.1]
-    yaw_noise: float = 0.005  # rad, std, [0, 0.2]
-    position_bias: float = (
-        0.002  # m, std of the episode's calibration offset per axis, [0, 0.1]
-    )
-    yaw_bias: float = 0.002  # rad, std of the episode's yaw offset, [0, 0.1]
+    rate: float = bounded(3.0, 0.5, 25.0, "Hz", "nominal frame rate")
+    period_jitter: float = bounded(0.01, 0.0, 0.1, "s", "std of each frame period")
+    delay_range: tuple[float, float] = bounded((0.1, 0.4), 0.0, 2.0, "s", "processing delay bounds (min, max)")
+    delay_jitter: float = bounded(0.03, 0.0, 0.5, "s", "std of the per-frame delay around the episode's delay")
+    dropout: float = bounded(0.05, 0.0, 0.9, "", "probability that a frame is lost")
+    position_noise: float = bounded(0.003, 0.0, 0.1, "m", "std")
+    yaw_noise: float = bounded(0.005, 0.0, 0.2, "rad", "std")
+    position_bias: float = bounded(0.002, 0.0, 0.1, "m", "std of the episode's calibration offset per axis")
+    yaw_bias: float = bounded(0.002, 0.0, 0.1, "rad", "std of the episode's yaw offset")
 
     def __post_init__(self):
-        check_range("camera.rate", self.rate, 0.5, 25.0)
-        check_range("camera.period_jitter", self.period_jitter, 0.0, 0.1)
-        check_interval("camera.delay_range", self.delay_range, 0.0, 2.0)
-        check_range("camera.delay_jitter", self.delay_jitter, 0.0, 0.5)
-        check_range("camera.dropout", self.dropout, 0.0, 0.9)
-        check_range("camera.position_noise", self.position_noise, 0.0, 0.1)
-        check_range("camera.yaw_noise", self.yaw_noise, 0.0, 0.2)
-        check_range("camera.position_bias", self.position_bias, 0.0, 0.1)
-        check_range("camera.yaw_bias", self.yaw_bias, 0.0, 0.1)
+        check_fields(self, "camera", SimConfigError)
+        check_pair("camera.delay_range", self.delay_range)
         if self.period_jitter >= 0.5 / self.rate:
             raise SimConfigError(
                 f"camera.period_jitter: {self.period_jitter} must stay below half the frame period, {0.5 / self.rate}"
@@ -197,24 +164,16 @@ class CameraConfig:
 class FtConfig:
     """ATI Mini40-like 6-axis force/torque sensor under the plate, read at the control rate."""
 
-    delay: float = 0.0  # s, [0, 0.1]
-    force_noise: float = 0.02  # N, std per axis, [0, 5]
-    torque_noise: float = 0.0005  # N m, [0, 1]
-    force_offset: float = (
-        0.3  # N, std of the episode's offset per axis (to be tared), [0, 20]
-    )
-    torque_offset: float = 0.005  # N m, [0, 2]
-    force_resolution: float = 0.005  # N (1/200 N), 0 for none, [0, 1]
-    torque_resolution: float = 0.000125  # N m (1/8000 N m), [0, 0.1]
+    delay: float = bounded(0.0, 0.0, 0.1, "s", "capture to arrival")
+    force_noise: float = bounded(0.02, 0.0, 5.0, "N", "std per axis")
+    torque_noise: float = bounded(0.0005, 0.0, 1.0, "N m", "std per axis")
+    force_offset: float = bounded(0.3, 0.0, 20.0, "N", "std of the episode's offset per axis (to be tared)")
+    torque_offset: float = bounded(0.005, 0.0, 2.0, "N m", "std of the episode's offset per axis")
+    force_resolution: float = bounded(0.005, 0.0, 1.0, "N", "quantization step (1/200 N), 0 for none")
+    torque_resolution: float = bounded(0.000125, 0.0, 0.1, "N m", "quantization step (1/8000 N m), 0 for none")
 
     def __post_init__(self):
-        check_range("ft.delay", self.delay, 0.0, 0.1)
-        check_range("ft.force_noise", self.force_noise, 0.0, 5.0)
-        check_range("ft.torque_noise", self.torque_noise, 0.0, 1.0)
-        check_range("ft.force_offset", self.force_offset, 0.0, 20.0)
-        check_range("ft.torque_offset", self.torque_offset, 0.0, 2.0)
-        check_range("ft.force_resolution", self.force_resolution, 0.0, 1.0)
-        check_range("ft.torque_resolution", self.torque_resolution, 0.0, 0.1)
+        check_fields(self, "ft", SimConfigError)
 
 
 class _DrawBlock:

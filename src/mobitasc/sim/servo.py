@@ -15,9 +15,9 @@ import dataclasses
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import bounded, check_fields
 from mobitasc.jit import choose
 from mobitasc.sim._kernels import servo_kernel
-from mobitasc.sim.validate import check_positive, check_range
 
 
 def servo_period(ref, queue, head, limits, fractions, dv, period, ff, velocity, setpoint, rows):
@@ -56,26 +56,13 @@ _servo_period = choose(servo_kernel, servo_period)
 class ServoConfig:
     """Joint servo behaviour; the stiffness and damping are the scene's ``arm_kp`` / ``arm_kv``."""
 
-    accel_limit: float = (
-        20.0  # rad/s^2, per joint, on the velocity reference, (0, 1000]
-    )
-    velocity_scale: float = (
-        1.0  # fraction of the description's joint velocity limits, (0, 1]
-    )
-    delay_cycles: int = 1  # control periods between a reference and its use, 0-25
-    limit_margin: float = (
-        0.005  # rad, setpoints stay this far inside the joint limits, [0, 0.2]
-    )
+    accel_limit: float = bounded(20.0, 0.0, 1000.0, "rad/s^2", "per joint, on the velocity reference", low_open=True)
+    velocity_scale: float = bounded(1.0, 0.0, 1.0, "", "fraction of the description's joint velocity limits", low_open=True)
+    delay_cycles: int = bounded(1, 0, 25, "periods", "control periods between a reference and its use", integer=True)
+    limit_margin: float = bounded(0.005, 0.0, 0.2, "rad", "setpoints stay this far inside the joint limits")
 
     def __post_init__(self):
-        check_positive("servo.accel_limit", self.accel_limit, 1000.0)
-        check_positive("servo.velocity_scale", self.velocity_scale, 1.0)
-        check_range("servo.delay_cycles", self.delay_cycles, 0, 25)
-        if int(self.delay_cycles) != self.delay_cycles:
-            raise SimConfigError(
-                f"servo.delay_cycles: {self.delay_cycles!r} must be an integer in [0, 25]"
-            )
-        check_range("servo.limit_margin", self.limit_margin, 0.0, 0.2)
+        check_fields(self, "servo", SimConfigError)
 
 
 class JointServo:

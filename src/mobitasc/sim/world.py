@@ -24,7 +24,6 @@ Usage::
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import math
 import sys
@@ -33,49 +32,24 @@ import mujoco
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import Range
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
-from mobitasc.robots import ARM_JOINTS, ARRANGEMENTS, load_arrangement
 from mobitasc.jit import choose
+from mobitasc.robots import ARM_JOINTS, load_arrangement
 from mobitasc.sim._kernels import all_finite, any_greater
-from mobitasc.sim.base_drive import (
-    BaseDrive,
-    BaseDriveConfig,
-    StartPoseConfig,
-    WheelKinematics,
-)
-from mobitasc.sim.faults import FaultInjector, FaultsConfig
+from mobitasc.sim.base_drive import BaseDrive, WheelKinematics
+from mobitasc.sim.config import HOME, PATHS, SimConfig
+from mobitasc.sim.faults import FaultInjector
 from mobitasc.sim.gripper import GripperConfig, VacuumGripper
-from mobitasc.sim.paths import (
-    BasePath,
-    FigureEight,
-    FigureEightConfig,
-    RandomPathConfig,
-    RandomSmoothPath,
-    ShuttleConfig,
-    ShuttlePath,
-)
+from mobitasc.sim.paths import BasePath, FigureEight, RandomSmoothPath, ShuttlePath
 from mobitasc.sim.safety import SafetyMonitor
-from mobitasc.sim.scene import CAN_BITS, SceneConfig, build_scene
-from mobitasc.sim.sensors import (
-    Camera,
-    CameraConfig,
-    ForceTorque,
-    FtConfig,
-    Imu,
-    ImuConfig,
-    WheelEncoder,
-    WheelEncoderConfig,
-    plate_wrench_step,
-)
-from mobitasc.sim.servo import JointServo, ServoConfig
+from mobitasc.sim.scene import CAN_BITS, build_scene
+from mobitasc.sim.sensors import Camera, ForceTorque, Imu, WheelEncoder, plate_wrench_step
+from mobitasc.sim.servo import JointServo
 from mobitasc.sim.step_inputs import StepInputs
 from mobitasc.sim.truth import Truth, log_row_step, pose
-from mobitasc.sim.validate import check_range
 
-PATHS = ("auto", "figure_eight", "random", "shuttle", "none")
-HOME = tuple(
-    math.radians(a) for a in (0.0, -130.0, 30.0, 0.0, 40.0, 0.0, 135.0)
-)  # rad, a pose clear of everything
+__all__ = ["HOME", "PATHS", "GripperConfig", "SimConfig", "SimRobot", "SimWorld", "Truth"]
 
 
 def every_finite(values: np.ndarray) -> bool:
@@ -88,67 +62,6 @@ def some_greater(a: np.ndarray, b: np.ndarray) -> bool:
 
 _all_finite = choose(all_finite, every_finite)
 _any_greater = choose(any_greater, some_greater)
-
-
-@dataclasses.dataclass(frozen=True)
-class SimConfig:
-    """Everything that defines an episode, besides the seed."""
-
-    arrangement: str = "arm_fixed"  # one of mobitasc.robots.ARRANGEMENTS
-    control_period: float = 0.004  # s, a whole number of physics steps, [0.001, 0.1]
-    # The base's own path: "auto" is the figure-eight in arm_fixed and none (rest) in arm_on_base.
-    path: str = "auto"
-    figure_eight: FigureEightConfig = dataclasses.field(
-        default_factory=FigureEightConfig
-    )
-    random_path: RandomPathConfig = dataclasses.field(default_factory=RandomPathConfig)
-    shuttle: ShuttleConfig = dataclasses.field(default_factory=ShuttleConfig)
-    initial_base_pose: tuple[float, float, float] = (
-        0.0,
-        0.0,
-        0.0,
-    )  # m, m, rad; used without a path
-    # The base's start drawn per episode around the nominal one (zero ranges: the nominal start).
-    start_pose: StartPoseConfig = dataclasses.field(default_factory=StartPoseConfig)
-    arm_home: tuple[float, ...] = HOME  # rad, initial arm joints, ARM_JOINTS order
-    truth_rate: float = 100.0  # Hz, rows of the truth log, [1, 1000]
-    record: bool = (
-        True  # keep the delivered measurements and the truth log (for export)
-    )
-    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
-    servo: ServoConfig = dataclasses.field(default_factory=ServoConfig)
-    base: BaseDriveConfig = dataclasses.field(default_factory=BaseDriveConfig)
-    imu: ImuConfig = dataclasses.field(default_factory=ImuConfig)
-    wheel: WheelEncoderConfig = dataclasses.field(default_factory=WheelEncoderConfig)
-    camera: CameraConfig = dataclasses.field(default_factory=CameraConfig)
-    ft: FtConfig = dataclasses.field(default_factory=FtConfig)
-    gripper: GripperConfig = dataclasses.field(default_factory=GripperConfig)
-    faults: FaultsConfig = dataclasses.field(default_factory=FaultsConfig)  # injected faults, none by default
-
-    def __post_init__(self):
-        if self.arrangement not in ARRANGEMENTS:
-            raise SimConfigError(
-                f"arrangement: {self.arrangement!r} is not one of {', '.join(ARRANGEMENTS)}"
-            )
-        if self.path not in PATHS:
-            raise SimConfigError(f"path: {self.path!r} is not one of {', '.join(PATHS)}")
-        check_range("control_period", self.control_period, 0.001, 0.1)
-        ratio = self.control_period / self.scene.timestep
-        if abs(ratio - round(ratio)) > 1e-9 * ratio:
-            raise SimConfigError(
-                f"control_period: {self.control_period} must be a whole multiple of scene.timestep {self.scene.timestep}"
-            )
-        if len(self.arm_home) != len(ARM_JOINTS):
-            raise SimConfigError(
-                f"arm_home: expected {len(ARM_JOINTS)} joint angles, got {len(self.arm_home)}"
-            )
-        if len(self.initial_base_pose) != 3:
-            raise SimConfigError(
-                f"initial_base_pose: expected (x, y, psi), got {self.initial_base_pose!r}"
-            )
-        for i, v in enumerate(self.initial_base_pose):
-            check_range(f"initial_base_pose[{i}]", v, -50.0, 50.0)
-        check_range("truth_rate", self.truth_rate, 1.0, 1000.0)
 
 
 class SimWorld:
@@ -203,7 +116,9 @@ class SimWorld:
         for name, value, lo, hi in zip(
             ARM_JOINTS, home, robot.position_lower[arm], robot.position_upper[arm]
         ):
-            check_range(f"arm_home[{name}]", value, lo, hi)
+            allowed = Range(lo, hi, "rad")
+            if not allowed.contains(value):
+                raise SimConfigError(f"arm_home[{name}]: {value!r} is not allowed; expected {allowed.allowed()}")
         self.home = home
         self.servo = JointServo(
             config.servo,
