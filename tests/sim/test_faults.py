@@ -61,21 +61,21 @@ def test_no_faults_by_default_and_one_kind_at_a_time():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("faults.camera_dropout.duration=-1", "sim.faults.camera_dropout.duration: -1.0 is outside the allowed range [0.0, 3600.0]"),
-    ("faults.camera_dropout.magnitude=1.5", "sim.faults.camera_dropout.magnitude: 1.5 is outside the allowed range [0.0, 1.0]"),
-    ("faults.camera_late.start=5000", "sim.faults.camera_late.start: 5000.0 is outside the allowed range [0.0, 3600.0]"),
-    ("faults.imu_bias_jump.gyro=2", "sim.faults.imu_bias_jump.gyro: 2.0 is outside the allowed range [-1.0, 1.0]"),
-    ("faults.encoder_slip.magnitude=-1", "sim.faults.encoder_slip.magnitude: -1.0 is outside the allowed range [-0.9, 2.0]"),
+    ("faults.camera_dropout.duration=-1", "sim.faults.camera_dropout.duration: -1.0 is not allowed; expected a number in [0, 3600] s"),
+    ("faults.camera_dropout.magnitude=1.5", "sim.faults.camera_dropout.magnitude: 1.5 is not allowed; expected a number in [0, 1]"),
+    ("faults.camera_late.start=5000", "sim.faults.camera_late.start: 5000.0 is not allowed; expected a number in [0, 3600] s"),
+    ("faults.imu_bias_jump.gyro=2", "sim.faults.imu_bias_jump.gyro: 2.0 is not allowed; expected a number in [-1, 1] rad/s"),
+    ("faults.encoder_slip.magnitude=-1", "sim.faults.encoder_slip.magnitude: -1.0 is not allowed; expected a number in [-0.9, 2]"),
     ("faults.non_finite.sensors=[imu,gps]", "sim.faults.non_finite.sensors: ['imu', 'gps'] must name some of imu, wheel, camera, ft"),
-    ("faults.ft_spike.probability=.nan", "sim.faults.ft_spike.probability: nan is outside the allowed range [0.0, 1.0]"),
+    ("faults.ft_spike.probability=.nan", "sim.faults.ft_spike.probability: nan is not allowed; expected a number in [0, 1]"),
     ("faults.contact_push.direction=[0,0,0]", "sim.faults.contact_push.direction: (0.0, 0.0, 0.0) must be a finite non-zero 3-vector"),
     ("faults.contact_push.trigger=soon", "sim.faults.contact_push.trigger: 'soon' is not one of time, contact"),
     ("faults.encoder_slip.enabled=3", "sim.faults.encoder_slip.enabled: expected true or false, got 3"),
     ("faults.gps_jump.start=1", "sim.faults.gps_jump.start: unknown key 'gps_jump' under sim.faults"),
-    ("faults.egm_packet_loss.magnitude=1.5", "sim.faults.egm_packet_loss.magnitude: 1.5 is outside the allowed range [0.0, 1.0]"),
+    ("faults.egm_packet_loss.magnitude=1.5", "sim.faults.egm_packet_loss.magnitude: 1.5 is not allowed; expected a number in [0, 1]"),
     ("faults.egm_packet_loss.direction=up", "sim.faults.egm_packet_loss.direction: 'up' is not one of both, to_robot, to_controller"),
-    ("faults.egm_outage.duration=-0.2", "sim.faults.egm_outage.duration: -0.2 is outside the allowed range [0.0, 3600.0]"),
-    ("faults.egm_outage.start=.inf", "sim.faults.egm_outage.start: inf is outside the allowed range [0.0, 3600.0]"),
+    ("faults.egm_outage.duration=-0.2", "sim.faults.egm_outage.duration: -0.2 is not allowed; expected a number in [0, 3600] s"),
+    ("faults.egm_outage.start=.inf", "sim.faults.egm_outage.start: inf is not allowed; expected a number in [0, 3600] s"),
 ])
 def test_bad_values_are_rejected_naming_the_field(override, message):
     with pytest.raises(ScenarioError) as error:

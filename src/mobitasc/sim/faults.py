@@ -47,15 +47,19 @@ import typing
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import bounded, check_fields
 from mobitasc.interface import SENSORS, Measurement
 
 TRIGGERS = ("time", "contact")
 MAX_TIME = 3600.0  # s: a start or duration up to the longest episode a scenario allows
 
 
-def _number(field: str, value, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and low <= value <= high):
-        raise SimConfigError(f"{field}: {value!r} is outside the allowed range [{low}, {high}]")
+def _start(default: float):
+    return bounded(default, 0.0, MAX_TIME, "s", "after the trigger")
+
+
+def _duration(default: float):
+    return bounded(default, 0.0, MAX_TIME, "s", "how long the fault acts")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,13 +67,12 @@ class FaultConfig:
     """When and how hard a fault acts; each kind below sets its defaults and its magnitude's range."""
 
     KIND: typing.ClassVar[str] = ""
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (0.0, 1.0)
 
     enabled: bool = False
     trigger: str = "time"  # "time": from the episode's start; "contact": from the first held-can contact with the plate
-    start: float = 0.0  # s after the trigger, [0, 3600]
-    duration: float = 5.0  # s, [0, 3600]
-    magnitude: float = 1.0  # kind-specific (see the module docstring)
+    start: float = _start(0.0)
+    duration: float = _duration(5.0)
+    magnitude: float = bounded(1.0, 0.0, 1.0, "", "kind-specific (see the module docstring)")
 
     def __post_init__(self):
         name = f"faults.{self.KIND}"
@@ -77,9 +80,7 @@ class FaultConfig:
             raise SimConfigError(f"{name}.enabled: expected true or false, got {self.enabled!r}")
         if self.trigger not in TRIGGERS:
             raise SimConfigError(f"{name}.trigger: {self.trigger!r} is not one of {', '.join(TRIGGERS)}")
-        _number(f"{name}.start", self.start, 0.0, MAX_TIME)
-        _number(f"{name}.duration", self.duration, 0.0, MAX_TIME)
-        _number(f"{name}.magnitude", self.magnitude, *self.MAGNITUDE)
+        check_fields(self, name, SimConfigError)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,11 +88,10 @@ class CameraDropout(FaultConfig):
     """Roof camera frames lost: the estimate runs on IMU and wheels alone, then takes the camera back."""
 
     KIND: typing.ClassVar[str] = "camera_dropout"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (0.0, 1.0)  # probability that a frame is lost
     trigger: str = "contact"
-    start: float = 0.0
-    duration: float = 5.0
-    magnitude: float = 1.0
+    start: float = _start(0.0)
+    duration: float = _duration(5.0)
+    magnitude: float = bounded(1.0, 0.0, 1.0, "", "probability that a frame is lost")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,10 +99,9 @@ class CameraLate(FaultConfig):
     """Frames arrive late and out of order, some beyond the estimator's history (1.5 s by default)."""
 
     KIND: typing.ClassVar[str] = "camera_late"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (0.0, 10.0)  # s, the largest extra delay
-    start: float = 5.0
-    duration: float = 20.0
-    magnitude: float = 3.0
+    start: float = _start(5.0)
+    duration: float = _duration(20.0)
+    magnitude: float = bounded(3.0, 0.0, 10.0, "s", "the largest extra delay")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,15 +109,10 @@ class ImuBiasJump(FaultConfig):
     """A step in the accelerometer (and gyro) bias, as after a knock or a temperature jump."""
 
     KIND: typing.ClassVar[str] = "imu_bias_jump"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (-5.0, 5.0)  # m/s^2 on ax and ay
-    start: float = 8.0
-    duration: float = MAX_TIME
-    magnitude: float = 0.5
-    gyro: float = 0.02  # rad/s on the yaw rate, [-1, 1]
-
-    def __post_init__(self):
-        super().__post_init__()
-        _number(f"faults.{self.KIND}.gyro", self.gyro, -1.0, 1.0)
+    start: float = _start(8.0)
+    duration: float = _duration(MAX_TIME)
+    magnitude: float = bounded(0.5, -5.0, 5.0, "m/s^2", "on ax and ay")
+    gyro: float = bounded(0.02, -1.0, 1.0, "rad/s", "on the yaw rate")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,10 +120,9 @@ class EncoderSlip(FaultConfig):
     """The wheels slip: odometry overstates the motion (a negative magnitude understates it)."""
 
     KIND: typing.ClassVar[str] = "encoder_slip"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (-0.9, 2.0)  # relative error of the twist
-    start: float = 8.0
-    duration: float = 10.0
-    magnitude: float = 0.3
+    start: float = _start(8.0)
+    duration: float = _duration(10.0)
+    magnitude: float = bounded(0.3, -0.9, 2.0, "", "relative error of the twist")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,10 +130,9 @@ class NonFinite(FaultConfig):
     """Readings with NaN or infinite components, from any sensor."""
 
     KIND: typing.ClassVar[str] = "non_finite"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (0.0, 1.0)  # probability per reading
-    start: float = 5.0
-    duration: float = 20.0
-    magnitude: float = 0.1
+    start: float = _start(5.0)
+    duration: float = _duration(20.0)
+    magnitude: float = bounded(0.1, 0.0, 1.0, "", "probability per reading")
     sensors: tuple[str, ...] = SENSORS  # which sensors' readings may turn non-finite
 
     def __post_init__(self):
@@ -155,16 +147,11 @@ class FtSpike(FaultConfig):
     """Single-sample outliers on the F/T forces (electrical noise, a loose connector)."""
 
     KIND: typing.ClassVar[str] = "ft_spike"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (0.0, 1000.0)  # N
     trigger: str = "contact"
-    start: float = 0.0
-    duration: float = 5.0
-    magnitude: float = 30.0
-    probability: float = 0.02  # per F/T reading (one per 4 ms control period), [0, 1]
-
-    def __post_init__(self):
-        super().__post_init__()
-        _number(f"faults.{self.KIND}.probability", self.probability, 0.0, 1.0)
+    start: float = _start(0.0)
+    duration: float = _duration(5.0)
+    magnitude: float = bounded(30.0, 0.0, 1000.0, "N", "added to one force axis")
+    probability: float = bounded(0.02, 0.0, 1.0, "", "per F/T reading (one per 4 ms control period)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,11 +159,10 @@ class ContactPush(FaultConfig):
     """An obstacle pushes the plate while the can is in contact: the reading exceeds the safety limit."""
 
     KIND: typing.ClassVar[str] = "contact_push"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (0.0, 500.0)  # N
     trigger: str = "contact"
-    start: float = 0.5
-    duration: float = 1.0
-    magnitude: float = 40.0
+    start: float = _start(0.5)
+    duration: float = _duration(1.0)
+    magnitude: float = bounded(40.0, 0.0, 500.0, "N", "the push on the plate")
     direction: tuple[float, float, float] = (0.0, 0.0, -1.0)  # plate frame; normalized, not zero
 
     def __post_init__(self):
@@ -206,10 +192,9 @@ class EgmPacketLoss(LinkFault):
     """EGM datagrams lost at random, as on a congested or lossy network."""
 
     KIND: typing.ClassVar[str] = "egm_packet_loss"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (0.0, 1.0)  # probability that a datagram is lost
-    start: float = 0.0
-    duration: float = MAX_TIME
-    magnitude: float = 0.10
+    start: float = _start(0.0)
+    duration: float = _duration(MAX_TIME)
+    magnitude: float = bounded(0.10, 0.0, 1.0, "", "probability that a datagram is lost")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,10 +202,9 @@ class EgmOutage(LinkFault):
     """The link carries nothing for a moment (a switch or cable fault)."""
 
     KIND: typing.ClassVar[str] = "egm_outage"
-    MAGNITUDE: typing.ClassVar[tuple[float, float]] = (0.0, 1.0)  # fraction of datagrams lost in the window
-    start: float = 8.0  # in the transport of the first can: the arm is moving fast
-    duration: float = 0.2
-    magnitude: float = 1.0
+    start: float = _start(8.0)  # in the transport of the first can: the arm is moving fast
+    duration: float = _duration(0.2)
+    magnitude: float = bounded(1.0, 0.0, 1.0, "", "fraction of datagrams lost in the window")
     direction: str = "to_controller"
 
 
