@@ -18,7 +18,10 @@ from mobitasc.sim.paths import (
 from mobitasc.sim.scene import CanConfig, SceneConfig, StandConfig, build_scene
 from mobitasc.sim.sensors import CameraConfig, FtConfig, ImuConfig, WheelEncoderConfig
 from mobitasc.sim.servo import ServoConfig
-from mobitasc.sim.world import GripperConfig, SimConfig, SimRobot, SimWorld, Truth
+from mobitasc.sim.config import SimConfig
+from mobitasc.sim.gripper import GripperConfig
+from mobitasc.sim.truth import Truth
+from mobitasc.sim.world import SimRobot, SimWorld
 
 __all__ = [
     "BaseDrive",

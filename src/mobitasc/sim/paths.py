@@ -395,3 +395,18 @@ class ShuttlePath(BasePath):
             out.append((start, min(start + self.cruise_time, t_end)))
             start += 0.5 * self.period
         return out
+
+
+def make_path(config, rng: np.random.Generator) -> BasePath | None:
+    """The base path a SimConfig names (None: the base rests); "auto" is the figure-eight in
+    arm_fixed and none in arm_on_base. ``rng`` draws the random path."""
+    kind = config.path
+    if kind == "auto":
+        kind = "figure_eight" if config.arrangement == "arm_fixed" else "none"
+    if kind == "figure_eight":
+        return FigureEight(config.figure_eight)
+    if kind == "random":
+        return RandomSmoothPath(config.random_path, rng)
+    if kind == "shuttle":
+        return ShuttlePath(config.shuttle)
+    return None

@@ -63,3 +63,52 @@ def log_row(out, time, wrench, state, tcp, corner, corner_rot_t):
 
 
 log_row_step = choose(log_kernel, log_row)
+
+
+class TruthReader:
+    """Reads a world's :class:`Truth` and log rows; MjData's views and the scene's look-ups taken once."""
+
+    def __init__(self, world):
+        self.world = world
+        d, scene = world.data, world.scene
+        self._xpos, self._xmat, self._xquat = d.xpos, d.xmat, d.xquat
+        self._can_bodies = np.array(scene.can_body)
+        self._can_radii = np.array([c.radius for c in scene.cans])
+        self._can_heights = np.array([c.height for c in scene.cans])
+        self._tcp, self._plate = scene.tcp_body, scene.plate_body
+        self._corner = scene.link_body["plate_corner"]
+        # log_row's inputs: the TCP's and the plate corner's positions, the corner's rotation transposed.
+        self._tcp_position = self._xpos[self._tcp]
+        self._corner_position = self._xpos[self._corner]
+        self._corner_rot_t = self._xmat[self._corner].reshape(3, 3).T
+
+    def read(self) -> Truth:
+        world, xpos, xmat = self.world, self._xpos, self._xmat
+        state = world.drive.state.copy()
+        return Truth(
+            time=world.time,
+            base_pose=state[0],
+            base_velocity=state[1],
+            base_acceleration=state[2],
+            base_twist=world.drive.body_twist(),
+            arm_q=world.data.qpos[world._aq].copy(),
+            arm_qdot=world.data.qvel[world._ad].copy(),
+            arm_setpoint=world.servo.setpoint.copy(),
+            tcp=pose(xpos[self._tcp], xmat[self._tcp]),
+            plate=pose(xpos[self._plate], xmat[self._plate]),
+            plate_corner=pose(xpos[self._corner], xmat[self._corner]),
+            can_positions=xpos[self._can_bodies],
+            can_quaternions=self._xquat[self._can_bodies],
+            can_radii=self._can_radii.copy(),
+            can_heights=self._can_heights.copy(),
+            held_can=world.held_can,
+            wrench=world.true_wrench.copy(),
+            ft_offset=world.ft.offset.copy(),
+            imu_bias=world.imu.bias.copy(),
+            camera_delay=world.camera.delay,
+        )
+
+    def log_row(self, out: np.ndarray) -> np.ndarray:
+        world = self.world
+        return log_row_step(out, world.time, world.true_wrench, world.drive.state, self._tcp_position,
+                            self._corner_position, self._corner_rot_t)

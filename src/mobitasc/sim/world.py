@@ -1,7 +1,8 @@
 """The simulated world: physics at 500 Hz, the controller's exchange every 4 ms, sensors at their rates.
 
 :class:`SimWorld` owns the MuJoCo model and data, the base drive, the joint servo, the sensors and
-the vacuum gripper. :class:`SimRobot` is the :class:`~mobitasc.interface.RobotInterface` the
+the vacuum gripper (sim.gripper); what it writes before each physics step is sim.step_inputs', its
+truth sim.truth's, its configuration sim.config's. :class:`SimRobot` is the :class:`~mobitasc.interface.RobotInterface` the
 controller uses: it sees only :class:`~mobitasc.interface.Feedback` (arm joint positions, the
 measurements whose arrival time has passed, the latest F/T reading, the vacuum flag). The truth
 (:meth:`SimWorld.truth`, the truth log) is for tests and metrics and never reaches the controller.
@@ -41,13 +42,13 @@ from mobitasc.sim.base_drive import BaseDrive, WheelKinematics
 from mobitasc.sim.config import HOME, PATHS, SimConfig
 from mobitasc.sim.faults import FaultInjector
 from mobitasc.sim.gripper import GripperConfig, VacuumGripper
-from mobitasc.sim.paths import BasePath, FigureEight, RandomSmoothPath, ShuttlePath
+from mobitasc.sim.paths import BasePath, make_path
 from mobitasc.sim.safety import SafetyMonitor
 from mobitasc.sim.scene import CAN_BITS, build_scene
 from mobitasc.sim.sensors import Camera, ForceTorque, Imu, WheelEncoder, plate_wrench_step
 from mobitasc.sim.servo import JointServo
 from mobitasc.sim.step_inputs import StepInputs
-from mobitasc.sim.truth import Truth, log_row_step, pose
+from mobitasc.sim.truth import Truth, TruthReader
 
 __all__ = ["HOME", "PATHS", "GripperConfig", "SimConfig", "SimRobot", "SimWorld", "Truth"]
 
@@ -77,25 +78,14 @@ class SimWorld:
         self.seed = seed
         self.robot = load_arrangement(config.arrangement)
         # One stream per random part, so that changing one part's use of randomness leaves the others.
-        cans_seed, path_seed, *self._sensor_seeds = np.random.SeedSequence(seed).spawn(
-            6
-        )
-        self.scene = build_scene(
-            self.robot,
-            config.arrangement,
-            config.scene,
-            np.random.default_rng(cans_seed),
-        )
+        cans_seed, path_seed, *self._sensor_seeds = np.random.SeedSequence(seed).spawn(6)
+        self.scene = build_scene(self.robot, config.arrangement, config.scene, np.random.default_rng(cans_seed))
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.dt = config.scene.timestep
         self.substeps = round(config.control_period / self.dt)
         self.control_period = config.control_period
-        self.path = (
-            path
-            if path is not None
-            else self._make_path(np.random.default_rng(path_seed))
-        )
+        self.path = path if path is not None else make_path(config, np.random.default_rng(path_seed))
         # The stream after the world's six and the fault injector's (spawn key 6): theirs stay untouched.
         start_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
         self.start_offset = config.start_pose.draw(start_rng)  # (x, y, yaw) from the nominal start
@@ -106,9 +96,7 @@ class SimWorld:
             self.dt,
             self.start_offset,
         )
-        self.wheels = WheelKinematics(
-            config.base.wheel_positions, config.base.wheel_radius
-        )
+        self.wheels = WheelKinematics(config.base.wheel_positions, config.base.wheel_radius)
 
         robot, scene = self.robot, self.scene
         arm = robot.joint_indices(ARM_JOINTS)
@@ -131,12 +119,8 @@ class SimWorld:
             self.substeps,
         )
         base_link = robot.frame_pose(robot.neutral(), "base_link")
-        imu_xy = base_link.actInv(
-            robot.frame_pose(robot.neutral(), "imu_link")
-        ).translation[:2]
-        marker_xy = base_link.actInv(
-            robot.frame_pose(robot.neutral(), "marker")
-        ).translation[:2]
+        imu_xy = base_link.actInv(robot.frame_pose(robot.neutral(), "imu_link")).translation[:2]
+        marker_xy = base_link.actInv(robot.frame_pose(robot.neutral(), "marker")).translation[:2]
         self.imu = Imu(config.imu, imu_xy)
         self.encoder = WheelEncoder(config.wheel, self.wheels)
         self.camera = Camera(config.camera, marker_xy)
@@ -153,11 +137,7 @@ class SimWorld:
         # MjData's arrays keep their buffers for its lifetime; each attribute read builds a new view.
         d = self.data
         self._qpos = d.qpos
-        self._xpos, self._xmat, self._xquat = d.xpos, d.xmat, d.xquat
         self._warning_number = d.warning.number
-        self._can_bodies = np.array(scene.can_body)
-        self._can_radii = np.array([c.radius for c in scene.cans])
-        self._can_heights = np.array([c.height for c in scene.cans])
         # The F/T sensor's inputs (plate_wrench): the plate's cfrc_int row, the plate subtree's
         # centre of mass, the site's origin and its rotation transposed.
         plate_root = int(self.model.body_rootid[scene.plate_body])
@@ -165,25 +145,9 @@ class SimWorld:
         self._plate_com = d.subtree_com[plate_root]
         self._ft_origin = d.site_xpos[scene.ft_site]
         self._ft_rot_t = d.site_xmat[scene.ft_site].reshape(3, 3).T
-        # log_sample's inputs: the TCP's and the plate corner's positions, the corner's rotation transposed.
-        corner = scene.link_body["plate_corner"]
-        self._tcp_position = self._xpos[scene.tcp_body]
-        self._corner_position = self._xpos[corner]
-        self._corner_rot_t = self._xmat[corner].reshape(3, 3).T
+        self._truth = TruthReader(self)
         self._truth_every = max(1, round(1.0 / (config.truth_rate * self.dt)))
         self.reset()
-
-    def _make_path(self, rng: np.random.Generator) -> BasePath | None:
-        kind = self.config.path
-        if kind == "auto":
-            kind = "figure_eight" if self.config.arrangement == "arm_fixed" else "none"
-        if kind == "figure_eight":
-            return FigureEight(self.config.figure_eight)
-        if kind == "random":
-            return RandomSmoothPath(self.config.random_path, rng)
-        if kind == "shuttle":
-            return ShuttlePath(self.config.shuttle)
-        return None
 
     @staticmethod
     def _as_slice(index: np.ndarray):
@@ -198,9 +162,7 @@ class SimWorld:
         m, d, scene = self.model, self.data, self.scene
         mujoco.mj_resetData(m, d)
         # Fresh generators from the same seed sequences: every reset replays the same draws.
-        imu_rng, wheel_rng, camera_rng, ft_rng = (
-            np.random.default_rng(s) for s in self._sensor_seeds
-        )
+        imu_rng, wheel_rng, camera_rng, ft_rng = (np.random.default_rng(s) for s in self._sensor_seeds)
         self.imu.reset(imu_rng)
         self.encoder.reset(wheel_rng)
         self.camera.reset(camera_rng)
@@ -221,15 +183,9 @@ class SimWorld:
         self.time = 0.0
         self._pending: list = []
         self._sequence = 0
-        self.log: list[
-            Measurement
-        ] = []  # delivered measurements, in arrival order (when recording)
-        self.truth_log: list[
-            tuple
-        ] = []  # (t, x, y, psi, vx, vy, wz, ax, ay, alpha), world
-        self.faults: list[
-            tuple[float, str]
-        ] = []  # runtime faults that the world survived
+        self.log: list[Measurement] = []  # delivered measurements, in arrival order (when recording)
+        self.truth_log: list[tuple] = []  # (t, x, y, psi, vx, vy, wz, ax, ay, alpha), world
+        self.faults: list[tuple[float, str]] = []  # runtime faults that the world survived
         self.wrench = None  # latest delivered F/T reading
         self.true_wrench = self.plate_wrench()
         self._warnings = d.warning.number.copy()
@@ -262,9 +218,7 @@ class SimWorld:
     def advance(self, command: Command) -> list[Measurement]:
         """Apply a command for one control period; returns the measurements that arrived in it."""
         if self.servo.set_reference(command.qdot):
-            self.faults.append(
-                (self.time, "non-finite joint velocity reference, used 0")
-            )
+            self.faults.append((self.time, "non-finite joint velocity reference, used 0"))
         if not self.drive.command(command.base_twist):
             self.faults.append((self.time, "non-finite base twist, used 0"))
         if command.gripper_on is not None:
@@ -317,17 +271,13 @@ class SimWorld:
 
     def _push(self, measurement: Measurement) -> None:
         if not _all_finite(measurement.values):
-            self.faults.append(
-                (self.time, f"non-finite {measurement.sensor} reading dropped")
-            )
+            self.faults.append((self.time, f"non-finite {measurement.sensor} reading dropped"))
             return
         # Injected faults act on the delivered stream: their NaNs reach the controller.
         measurement = self.injector.apply(measurement)
         if measurement is None:
             return
-        heapq.heappush(
-            self._pending, (measurement.t_arrival, self._sequence, measurement)
-        )
+        heapq.heappush(self._pending, (measurement.t_arrival, self._sequence, measurement))
         self._sequence += 1
 
     def _deliver(self) -> list[Measurement]:
@@ -371,46 +321,14 @@ class SimWorld:
 
     # ----------------------------------------------------------------- truth
     def truth(self) -> Truth:
-        d, scene = self.data, self.scene
-        xpos, xmat = self._xpos, self._xmat
-        state = self.drive.state.copy()
-        corner = scene.link_body["plate_corner"]
-        return Truth(
-            time=self.time,
-            base_pose=state[0],
-            base_velocity=state[1],
-            base_acceleration=state[2],
-            base_twist=self.drive.body_twist(),
-            arm_q=d.qpos[self._aq].copy(),
-            arm_qdot=d.qvel[self._ad].copy(),
-            arm_setpoint=self.servo.setpoint.copy(),
-            tcp=pose(xpos[scene.tcp_body], xmat[scene.tcp_body]),
-            plate=pose(xpos[scene.plate_body], xmat[scene.plate_body]),
-            plate_corner=pose(xpos[corner], xmat[corner]),
-            can_positions=xpos[self._can_bodies],
-            can_quaternions=self._xquat[self._can_bodies],
-            can_radii=self._can_radii.copy(),
-            can_heights=self._can_heights.copy(),
-            held_can=self.held_can,
-            wrench=self.true_wrench.copy(),
-            ft_offset=self.ft.offset.copy(),
-            imu_bias=self.imu.bias.copy(),
-            camera_delay=self.camera.delay,
-        )
+        """The world's true state now (never given to the controller)."""
+        return self._truth.read()
 
     def log_sample(self, out: np.ndarray) -> np.ndarray:
         """The few truths an episode logs each period, written into ``out`` (12 values): time; the true
         F/T force (3); base pose x, y, yaw and velocity x, y; the TCP position in the plate corner
         frame (3). The same values as from :meth:`truth`, without building all of it."""
-        return log_row_step(
-            out,
-            self.time,
-            self.true_wrench,
-            self.drive.state,
-            self._tcp_position,
-            self._corner_position,
-            self._corner_rot_t,
-        )
+        return self._truth.log_row(out)
 
     def description_q(self) -> np.ndarray:
         """The robot description's q (Pinocchio order) for the current MuJoCo state."""
