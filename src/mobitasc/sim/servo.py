@@ -15,34 +15,54 @@ import dataclasses
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import bounded, check_fields
+from mobitasc.jit import choose
 from mobitasc.sim._kernels import servo_kernel
-from mobitasc.sim.validate import check_positive, check_range
+
+
+def servo_period(ref, queue, head, limits, fractions, dv, period, ff, velocity, setpoint, rows):
+    """One period of the servo on the reference ``ref`` (overwritten); returns (non-finite count, head).
+
+    Non-finite entries become 0; the ring buffer ``queue`` hands out the reference sent
+    len(queue) periods ago (at ``head``). The delayed reference, clipped to the velocity limit,
+    moves the velocity by at most ``dv``; the setpoint integrates it and stays inside the limits
+    (rows lower, upper, velocity limit of ``limits``), and at a limit the velocity is what fits.
+    Each substep's control is the setpoint at its fraction of the period plus the feed-forward
+    ff * velocity.
+    """
+    finite = np.isfinite(ref)
+    bad = int(np.count_nonzero(~finite))
+    ref[~finite] = 0.0
+    if len(queue):
+        delayed = queue[head].copy()
+        queue[head] = ref
+        ref[:] = delayed
+        head = (head + 1) % len(queue)
+    lower, upper, vmax = limits
+    target = np.minimum(np.maximum(ref, -vmax), vmax)
+    v = np.minimum(np.maximum(target, velocity - dv), velocity + dv)
+    start = setpoint.copy()
+    end = np.minimum(np.maximum(start + v * period, lower), upper)
+    velocity[:] = (end - start) / period
+    setpoint[:] = end
+    rows[:] = fractions[:, None] * (velocity * period) + (start + ff * velocity)
+    return bad, head
+
+
+_servo_period = choose(servo_kernel, servo_period)
 
 
 @dataclasses.dataclass(frozen=True)
 class ServoConfig:
     """Joint servo behaviour; the stiffness and damping are the scene's ``arm_kp`` / ``arm_kv``."""
 
-    accel_limit: float = (
-        20.0  # rad/s^2, per joint, on the velocity reference, (0, 1000]
-    )
-    velocity_scale: float = (
-        1.0  # fraction of the description's joint velocity limits, (0, 1]
-    )
-    delay_cycles: int = 1  # control periods between a reference and its use, 0-25
-    limit_margin: float = (
-        0.005  # rad, setpoints stay this far inside the joint limits, [0, 0.2]
-    )
+    accel_limit: float = bounded(20.0, 0.0, 1000.0, "rad/s^2", "per joint, on the velocity reference", low_open=True)
+    velocity_scale: float = bounded(1.0, 0.0, 1.0, "", "fraction of the description's joint velocity limits", low_open=True)
+    delay_cycles: int = bounded(1, 0, 25, "periods", "control periods between a reference and its use", integer=True)
+    limit_margin: float = bounded(0.005, 0.0, 0.2, "rad", "setpoints stay this far inside the joint limits")
 
     def __post_init__(self):
-        check_positive("servo.accel_limit", self.accel_limit, 1000.0)
-        check_positive("servo.velocity_scale", self.velocity_scale, 1.0)
-        check_range("servo.delay_cycles", self.delay_cycles, 0, 25)
-        if int(self.delay_cycles) != self.delay_cycles:
-            raise SimConfigError(
-                f"servo.delay_cycles: {self.delay_cycles!r} must be an integer in [0, 25]"
-            )
-        check_range("servo.limit_margin", self.limit_margin, 0.0, 0.2)
+        check_fields(self, "servo", SimConfigError)
 
 
 class JointServo:
@@ -99,7 +119,7 @@ class JointServo:
                 f"qdot: expected {self.n} joint velocities, got shape {ref.shape}"
             )
         # One kernel call: numpy's dispatch on 7-vectors cost several times the arithmetic.
-        bad, self._head = servo_kernel(
+        bad, self._head = _servo_period(
             ref,
             self._queue,
             self._head,

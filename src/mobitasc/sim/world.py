@@ -1,7 +1,8 @@
 """The simulated world: physics at 500 Hz, the controller's exchange every 4 ms, sensors at their rates.
 
 :class:`SimWorld` owns the MuJoCo model and data, the base drive, the joint servo, the sensors and
-the vacuum gripper. :class:`SimRobot` is the :class:`~mobitasc.interface.RobotInterface` the
+the vacuum gripper (sim.gripper); what it writes before each physics step is sim.step_inputs', its
+truth sim.truth's, its configuration sim.config's. :class:`SimRobot` is the :class:`~mobitasc.interface.RobotInterface` the
 controller uses: it sees only :class:`~mobitasc.interface.Feedback` (arm joint positions, the
 measurements whose arrival time has passed, the latest F/T reading, the vacuum flag). The truth
 (:meth:`SimWorld.truth`, the truth log) is for tests and metrics and never reaches the controller.
@@ -24,7 +25,6 @@ Usage::
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import math
 import sys
@@ -33,179 +33,36 @@ import mujoco
 import numpy as np
 
 from mobitasc.errors import SimConfigError
+from mobitasc.fields import Range
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
-from mobitasc.robots import ARM_JOINTS, ARRANGEMENTS, load_arrangement
-from mobitasc.sim._kernels import (
-    all_finite,
-    any_greater,
-    base_force_kernel,
-    base_state_kernel,
-    cup_kernel,
-    log_kernel,
-    plate_wrench_kernel,
-    step_kernel,
-    weld_force_kernel,
-)
-from mobitasc.sim.base_drive import (
-    BaseDrive,
-    BaseDriveConfig,
-    StartPoseConfig,
-    WheelKinematics,
-)
-from mobitasc.sim.faults import FaultInjector, FaultsConfig
-from mobitasc.sim.paths import (
-    BasePath,
-    FigureEight,
-    FigureEightConfig,
-    RandomPathConfig,
-    RandomSmoothPath,
-    ShuttleConfig,
-    ShuttlePath,
-)
+from mobitasc.jit import choose
+from mobitasc.robots import ARM_JOINTS, load_arrangement
+from mobitasc.sim._kernels import all_finite, any_greater
+from mobitasc.sim.base_drive import BaseDrive, WheelKinematics
+from mobitasc.sim.config import HOME, PATHS, SimConfig
+from mobitasc.sim.faults import FaultInjector
+from mobitasc.sim.gripper import GripperConfig, VacuumGripper
+from mobitasc.sim.paths import BasePath, make_path
 from mobitasc.sim.safety import SafetyMonitor
-from mobitasc.sim.scene import CAN_BITS, HELD_CAN_CONAFFINITY, SceneConfig, build_scene
-from mobitasc.sim.sensors import (
-    Camera,
-    CameraConfig,
-    ForceTorque,
-    FtConfig,
-    Imu,
-    ImuConfig,
-    WheelEncoder,
-    WheelEncoderConfig,
-)
-from mobitasc.sim.servo import JointServo, ServoConfig
-from mobitasc.sim.validate import check_positive, check_range
+from mobitasc.sim.scene import CAN_BITS, build_scene
+from mobitasc.sim.sensors import Camera, ForceTorque, Imu, WheelEncoder, plate_wrench_step
+from mobitasc.sim.servo import JointServo
+from mobitasc.sim.step_inputs import StepInputs
+from mobitasc.sim.truth import Truth, TruthReader
 
-PATHS = ("auto", "figure_eight", "random", "shuttle", "none")
-HOME = tuple(
-    math.radians(a) for a in (0.0, -130.0, 30.0, 0.0, 40.0, 0.0, 135.0)
-)  # rad, a pose clear of everything
-_EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-# eq_data of a weld: anchor (0:3), relative pose position (3:6) and quaternion (6:10), torque
-# scale (10) and the flag that makes MuJoCo take the relative pose from qpos0 (11).
-_RELPOSE_FROM_QPOS0 = 11
+__all__ = ["HOME", "PATHS", "GripperConfig", "SimConfig", "SimRobot", "SimWorld", "Truth"]
 
 
-@dataclasses.dataclass(frozen=True)
-class GripperConfig:
-    """The vacuum gripper: it grips a can whose top face is at the cup, and lets go when overloaded."""
-
-    holding_force_limit: float = (
-        15.0  # N, the weld lets go above this constraint force, (0, 500]
-    )
-    capture_distance: float = (
-        0.005  # m, cup lip to the can's top face (either side), (0, 0.05]
-    )
-    capture_offset: float = 0.012  # m, TCP to the can's axis, (0, 0.05]
-    capture_angle: float = (
-        0.2  # rad, between the tool axis and the can's downward axis, (0, 1.5]
-    )
-
-    def __post_init__(self):
-        check_positive("gripper.holding_force_limit", self.holding_force_limit, 500.0)
-        check_positive("gripper.capture_distance", self.capture_distance, 0.05)
-        check_positive("gripper.capture_offset", self.capture_offset, 0.05)
-        check_positive("gripper.capture_angle", self.capture_angle, 1.5)
+def every_finite(values: np.ndarray) -> bool:
+    return bool(np.isfinite(values).all())
 
 
-@dataclasses.dataclass(frozen=True)
-class SimConfig:
-    """Everything that defines an episode, besides the seed."""
-
-    arrangement: str = "arm_fixed"  # one of mobitasc.robots.ARRANGEMENTS
-    control_period: float = 0.004  # s, a whole number of physics steps, [0.001, 0.1]
-    # The base's own path: "auto" is the figure-eight in arm_fixed and none (rest) in arm_on_base.
-    path: str = "auto"
-    figure_eight: FigureEightConfig = dataclasses.field(
-        default_factory=FigureEightConfig
-    )
-    random_path: RandomPathConfig = dataclasses.field(default_factory=RandomPathConfig)
-    shuttle: ShuttleConfig = dataclasses.field(default_factory=ShuttleConfig)
-    initial_base_pose: tuple[float, float, float] = (
-        0.0,
-        0.0,
-        0.0,
-    )  # m, m, rad; used without a path
-    # The base's start drawn per episode around the nominal one (zero ranges: the nominal start).
-    start_pose: StartPoseConfig = dataclasses.field(default_factory=StartPoseConfig)
-    arm_home: tuple[float, ...] = HOME  # rad, initial arm joints, ARM_JOINTS order
-    truth_rate: float = 100.0  # Hz, rows of the truth log, [1, 1000]
-    record: bool = (
-        True  # keep the delivered measurements and the truth log (for export)
-    )
-    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
-    servo: ServoConfig = dataclasses.field(default_factory=ServoConfig)
-    base: BaseDriveConfig = dataclasses.field(default_factory=BaseDriveConfig)
-    imu: ImuConfig = dataclasses.field(default_factory=ImuConfig)
-    wheel: WheelEncoderConfig = dataclasses.field(default_factory=WheelEncoderConfig)
-    camera: CameraConfig = dataclasses.field(default_factory=CameraConfig)
-    ft: FtConfig = dataclasses.field(default_factory=FtConfig)
-    gripper: GripperConfig = dataclasses.field(default_factory=GripperConfig)
-    faults: FaultsConfig = dataclasses.field(default_factory=FaultsConfig)  # injected faults, none by default
-
-    def __post_init__(self):
-        if self.arrangement not in ARRANGEMENTS:
-            raise SimConfigError(
-                f"arrangement: {self.arrangement!r} is not one of {', '.join(ARRANGEMENTS)}"
-            )
-        if self.path not in PATHS:
-            raise SimConfigError(f"path: {self.path!r} is not one of {', '.join(PATHS)}")
-        check_range("control_period", self.control_period, 0.001, 0.1)
-        ratio = self.control_period / self.scene.timestep
-        if abs(ratio - round(ratio)) > 1e-9 * ratio:
-            raise SimConfigError(
-                f"control_period: {self.control_period} must be a whole multiple of scene.timestep {self.scene.timestep}"
-            )
-        if len(self.arm_home) != len(ARM_JOINTS):
-            raise SimConfigError(
-                f"arm_home: expected {len(ARM_JOINTS)} joint angles, got {len(self.arm_home)}"
-            )
-        if len(self.initial_base_pose) != 3:
-            raise SimConfigError(
-                f"initial_base_pose: expected (x, y, psi), got {self.initial_base_pose!r}"
-            )
-        for i, v in enumerate(self.initial_base_pose):
-            check_range(f"initial_base_pose[{i}]", v, -50.0, 50.0)
-        check_range("truth_rate", self.truth_rate, 1.0, 1000.0)
+def some_greater(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool((a > b).any())
 
 
-@dataclasses.dataclass(frozen=True)
-class Truth:
-    """The world's true state at one instant (never shown to the controller)."""
-
-    time: float
-    base_pose: np.ndarray  # (x, y, psi), world
-    base_velocity: np.ndarray  # (vx, vy, wz), world
-    base_acceleration: np.ndarray  # (ax, ay, alpha), world
-    base_twist: np.ndarray  # (vx, vy, wz), body frame
-    arm_q: np.ndarray
-    arm_qdot: np.ndarray
-    arm_setpoint: np.ndarray  # the servo's position setpoint
-    tcp: np.ndarray  # 4x4 world pose of the TCP
-    plate: np.ndarray  # 4x4 world pose of the plate (F/T) frame
-    plate_corner: np.ndarray  # 4x4 world pose of f1
-    can_positions: np.ndarray  # (n, 3) centres, world
-    can_quaternions: np.ndarray  # (n, 4) w, x, y, z
-    can_radii: np.ndarray
-    can_heights: np.ndarray
-    held_can: int | None
-    wrench: (
-        np.ndarray
-    )  # plate wrench on the sensor without offset and noise, plate frame
-    ft_offset: np.ndarray
-    imu_bias: np.ndarray  # (ax, ay, wz) bias now
-    camera_delay: float  # this episode's processing delay, s
-
-
-_IDENTITY = np.eye(4)
-
-
-def _pose(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
-    out = _IDENTITY.copy()  # np.eye is slow for what it does, and truth() makes three a period
-    out[:3, :3] = xmat.reshape(3, 3)
-    out[:3, 3] = xpos
-    return out
+_all_finite = choose(all_finite, every_finite)
+_any_greater = choose(any_greater, some_greater)
 
 
 class SimWorld:
@@ -221,25 +78,14 @@ class SimWorld:
         self.seed = seed
         self.robot = load_arrangement(config.arrangement)
         # One stream per random part, so that changing one part's use of randomness leaves the others.
-        cans_seed, path_seed, *self._sensor_seeds = np.random.SeedSequence(seed).spawn(
-            6
-        )
-        self.scene = build_scene(
-            self.robot,
-            config.arrangement,
-            config.scene,
-            np.random.default_rng(cans_seed),
-        )
+        cans_seed, path_seed, *self._sensor_seeds = np.random.SeedSequence(seed).spawn(6)
+        self.scene = build_scene(self.robot, config.arrangement, config.scene, np.random.default_rng(cans_seed))
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.dt = config.scene.timestep
         self.substeps = round(config.control_period / self.dt)
         self.control_period = config.control_period
-        self.path = (
-            path
-            if path is not None
-            else self._make_path(np.random.default_rng(path_seed))
-        )
+        self.path = path if path is not None else make_path(config, np.random.default_rng(path_seed))
         # The stream after the world's six and the fault injector's (spawn key 6): theirs stay untouched.
         start_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
         self.start_offset = config.start_pose.draw(start_rng)  # (x, y, yaw) from the nominal start
@@ -250,9 +96,7 @@ class SimWorld:
             self.dt,
             self.start_offset,
         )
-        self.wheels = WheelKinematics(
-            config.base.wheel_positions, config.base.wheel_radius
-        )
+        self.wheels = WheelKinematics(config.base.wheel_positions, config.base.wheel_radius)
 
         robot, scene = self.robot, self.scene
         arm = robot.joint_indices(ARM_JOINTS)
@@ -260,7 +104,9 @@ class SimWorld:
         for name, value, lo, hi in zip(
             ARM_JOINTS, home, robot.position_lower[arm], robot.position_upper[arm]
         ):
-            check_range(f"arm_home[{name}]", value, lo, hi)
+            allowed = Range(lo, hi, "rad")
+            if not allowed.contains(value):
+                raise SimConfigError(f"arm_home[{name}]: {value!r} is not allowed; expected {allowed.allowed()}")
         self.home = home
         self.servo = JointServo(
             config.servo,
@@ -273,12 +119,8 @@ class SimWorld:
             self.substeps,
         )
         base_link = robot.frame_pose(robot.neutral(), "base_link")
-        imu_xy = base_link.actInv(
-            robot.frame_pose(robot.neutral(), "imu_link")
-        ).translation[:2]
-        marker_xy = base_link.actInv(
-            robot.frame_pose(robot.neutral(), "marker")
-        ).translation[:2]
+        imu_xy = base_link.actInv(robot.frame_pose(robot.neutral(), "imu_link")).translation[:2]
+        marker_xy = base_link.actInv(robot.frame_pose(robot.neutral(), "marker")).translation[:2]
         self.imu = Imu(config.imu, imu_xy)
         self.encoder = WheelEncoder(config.wheel, self.wheels)
         self.camera = Camera(config.camera, marker_xy)
@@ -286,61 +128,26 @@ class SimWorld:
         self.injector = FaultInjector(config.faults, seed)
         self.safety = SafetyMonitor()
 
+        self.gripper = VacuumGripper(config.gripper, self.model, self.data, scene)
+        self.inputs = StepInputs(self.model, self.data, scene, self.servo.rows)
+
         # Index look-ups done once; the arm joints' addresses as slices where they are contiguous.
-        self._base_qpos = np.asarray(scene.base_qpos, np.intp)
-        self._base_dof = np.asarray(scene.base_dof, np.intp)
         self._aq = self._as_slice(scene.arm_qpos)
         self._ad = self._as_slice(scene.arm_dof)
-        self._ctrl = np.asarray(scene.arm_actuators, np.intp)
-        self._base_acc = np.zeros(
-            self.model.nv
-        )  # the base's acceleration as a full qacc vector
-        self._mass_acc = np.zeros(self.model.nv)
         # MjData's arrays keep their buffers for its lifetime; each attribute read builds a new view.
         d = self.data
-        self._qpos, self._qvel, self._ctrl_array = d.qpos, d.qvel, d.ctrl
-        self._servo_rows = self.servo.rows
-        self._qfrc_applied, self._qfrc_bias = d.qfrc_applied, d.qfrc_bias
-        self._xpos, self._xmat, self._xquat = d.xpos, d.xmat, d.xquat
+        self._qpos = d.qpos
         self._warning_number = d.warning.number
-        self._can_bodies = np.array(scene.can_body)
-        self._can_radii = np.array([c.radius for c in scene.cans])
-        self._can_heights = np.array([c.height for c in scene.cans])
-        self._plate_root = int(self.model.body_rootid[scene.plate_body])
         # The F/T sensor's inputs (plate_wrench): the plate's cfrc_int row, the plate subtree's
         # centre of mass, the site's origin and its rotation transposed.
+        plate_root = int(self.model.body_rootid[scene.plate_body])
         self._plate_cfrc = d.cfrc_int[scene.plate_body]
-        self._plate_com = d.subtree_com[self._plate_root]
+        self._plate_com = d.subtree_com[plate_root]
         self._ft_origin = d.site_xpos[scene.ft_site]
         self._ft_rot_t = d.site_xmat[scene.ft_site].reshape(3, 3).T
-        # The gripper's look at the cup (_can_at_cup): half the cans' heights and the capture limits.
-        g = config.gripper
-        self._can_half_heights = np.array([0.5 * c.height for c in scene.cans])
-        self._capture_limits = np.array([g.capture_distance, g.capture_offset, g.capture_angle])
-        # log_sample's inputs: the TCP's and the plate corner's positions, the corner's rotation transposed.
-        corner = scene.link_body["plate_corner"]
-        self._tcp_position = self._xpos[scene.tcp_body]
-        self._corner_position = self._xpos[corner]
-        self._corner_rot_t = self._xmat[corner].reshape(3, 3).T
+        self._truth = TruthReader(self)
         self._truth_every = max(1, round(1.0 / (config.truth_rate * self.dt)))
         self.reset()
-        # The gripper's kernels run first when the gripper is switched on and when it first holds a
-        # can; their first call loads the compiled code (milliseconds): here, not in the middle of a
-        # real-time episode (the EGM link). Both only read the state.
-        self._can_at_cup()
-        weld_force_kernel(d.efc_type, d.efc_id, d.efc_force, d.nefc, _EQUALITY, 0)
-
-    def _make_path(self, rng: np.random.Generator) -> BasePath | None:
-        kind = self.config.path
-        if kind == "auto":
-            kind = "figure_eight" if self.config.arrangement == "arm_fixed" else "none"
-        if kind == "figure_eight":
-            return FigureEight(self.config.figure_eight)
-        if kind == "random":
-            return RandomSmoothPath(self.config.random_path, rng)
-        if kind == "shuttle":
-            return ShuttlePath(self.config.shuttle)
-        return None
 
     @staticmethod
     def _as_slice(index: np.ndarray):
@@ -355,15 +162,14 @@ class SimWorld:
         m, d, scene = self.model, self.data, self.scene
         mujoco.mj_resetData(m, d)
         # Fresh generators from the same seed sequences: every reset replays the same draws.
-        imu_rng, wheel_rng, camera_rng, ft_rng = (
-            np.random.default_rng(s) for s in self._sensor_seeds
-        )
+        imu_rng, wheel_rng, camera_rng, ft_rng = (np.random.default_rng(s) for s in self._sensor_seeds)
         self.imu.reset(imu_rng)
         self.encoder.reset(wheel_rng)
         self.camera.reset(camera_rng)
         self.ft.reset(ft_rng)
         self.injector.reset(self)
         self.safety.reset(self)
+        self.gripper.reset()
         self.drive.reset()
         d.qpos[self._aq] = self.home
         for can, adr, geom in zip(scene.cans, scene.can_qpos, scene.can_geom):
@@ -371,29 +177,17 @@ class SimWorld:
             d.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
             m.geom_conaffinity[geom] = CAN_BITS[1]
         self.servo.reset(self.home)
-        self._write_step(self.drive.prepare(0.0), 0)
+        self.inputs.write(self.drive.prepare(0.0), 0)
         mujoco.mj_forward(m, d)
         self.step_index = 0
         self.time = 0.0
         self._pending: list = []
         self._sequence = 0
-        self.log: list[
-            Measurement
-        ] = []  # delivered measurements, in arrival order (when recording)
-        self.truth_log: list[
-            tuple
-        ] = []  # (t, x, y, psi, vx, vy, wz, ax, ay, alpha), world
-        self.faults: list[
-            tuple[float, str]
-        ] = []  # runtime faults that the world survived
-        self.events: list[tuple[float, str]] = []  # gripper events
+        self.log: list[Measurement] = []  # delivered measurements, in arrival order (when recording)
+        self.truth_log: list[tuple] = []  # (t, x, y, psi, vx, vy, wz, ax, ay, alpha), world
+        self.faults: list[tuple[float, str]] = []  # runtime faults that the world survived
         self.wrench = None  # latest delivered F/T reading
         self.true_wrench = self.plate_wrench()
-        self.gripper_on = False
-        self._gripper_tripped = (
-            False  # released by overload: needs an off/on to grip again
-        )
-        self.held_can: int | None = None
         self._warnings = d.warning.number.copy()
         # The step of each one's next sample: IMU, encoder, camera, truth row (never without recording).
         self._due = [
@@ -402,40 +196,35 @@ class SimWorld:
         ]
         self._next_event = 0
 
-    # ----------------------------------------------------------------- stepping
-    def _write_step(self, state: np.ndarray, substep: int) -> None:
-        """The inputs of a physics step: the base state, the servo's controls of ``substep``, the base force."""
-        step_kernel(
-            state,
-            self._qpos,
-            self._qvel,
-            self._base_acc,
-            self._base_qpos,
-            self._base_dof,
-            self._ctrl_array,
-            self._ctrl,
-            self._servo_rows,
-            substep,
-        )
-        # M a + bias on the base rows (M includes the large armature): the base accelerates as
-        # prescribed whatever rests on it (see base_drive). M and the bias are the previous step's.
-        mujoco.mj_mulM(self.model, self.data, self._mass_acc, self._base_acc)
-        base_force_kernel(
-            self._mass_acc, self._qfrc_bias, self._qfrc_applied, self._base_dof
-        )
+    # ----------------------------------------------------------------- the gripper's state
+    @property
+    def held_can(self) -> int | None:
+        return self.gripper.held_can
 
+    @property
+    def gripper_on(self) -> bool:
+        return self.gripper.on
+
+    @property
+    def events(self) -> list[tuple[float, str]]:
+        """The gripper's events (time, text)."""
+        return self.gripper.events
+
+    def holding_force(self) -> float:
+        """Norm of the weld's constraint force on the held can (N), 0 when nothing is held."""
+        return self.gripper.holding_force()
+
+    # ----------------------------------------------------------------- stepping
     def advance(self, command: Command) -> list[Measurement]:
         """Apply a command for one control period; returns the measurements that arrived in it."""
         if self.servo.set_reference(command.qdot):
-            self.faults.append(
-                (self.time, "non-finite joint velocity reference, used 0")
-            )
+            self.faults.append((self.time, "non-finite joint velocity reference, used 0"))
         if not self.drive.command(command.base_twist):
             self.faults.append((self.time, "non-finite base twist, used 0"))
         if command.gripper_on is not None:
-            self._switch_gripper(bool(command.gripper_on))
+            self.gripper.switch(bool(command.gripper_on), self.time)
         m, d, dt = self.model, self.data, self.dt
-        drive, write_step = self.drive, self._write_step
+        drive, write_step = self.drive, self.inputs.write
         for k in range(self.substeps):
             t = self.step_index * dt
             state = drive.prepare(t)
@@ -452,11 +241,9 @@ class SimWorld:
         # Then bring positions to the end of the period, so that the feedback, the truth and the
         # gripper's look at the cup all see one instant. The base force waits for the next step,
         # whose write at this same time sets it (M and the bias are unchanged until then).
-        base_state_kernel(
-            drive.prepare(self.time), self._qpos, self._qvel, self._base_acc, self._base_qpos, self._base_dof
-        )
+        self.inputs.write_base_state(drive.prepare(self.time))
         mujoco.mj_kinematics(m, d)
-        self._update_gripper()
+        self.gripper.update(self.time)
         self.injector.after_period(self)
         self.safety.observe(self)
         return self._deliver()
@@ -483,18 +270,14 @@ class SimWorld:
         self._next_event = min(due)
 
     def _push(self, measurement: Measurement) -> None:
-        if not all_finite(measurement.values):
-            self.faults.append(
-                (self.time, f"non-finite {measurement.sensor} reading dropped")
-            )
+        if not _all_finite(measurement.values):
+            self.faults.append((self.time, f"non-finite {measurement.sensor} reading dropped"))
             return
         # Injected faults act on the delivered stream: their NaNs reach the controller.
         measurement = self.injector.apply(measurement)
         if measurement is None:
             return
-        heapq.heappush(
-            self._pending, (measurement.t_arrival, self._sequence, measurement)
-        )
+        heapq.heappush(self._pending, (measurement.t_arrival, self._sequence, measurement))
         self._sequence += 1
 
     def _deliver(self) -> list[Measurement]:
@@ -511,7 +294,7 @@ class SimWorld:
 
     def _check_physics(self) -> None:
         numbers = self._warning_number
-        if any_greater(numbers, self._warnings):
+        if _any_greater(numbers, self._warnings):
             names = [
                 mujoco.mjtWarning(i).name
                 for i in np.flatnonzero(numbers > self._warnings)
@@ -527,7 +310,7 @@ class SimWorld:
         a spatial force at the subtree's centre of mass in world axes) of the last physics step.
         """
         mujoco.mj_rnePostConstraint(self.model, self.data)
-        return plate_wrench_kernel(
+        return plate_wrench_step(
             self._plate_cfrc, self._plate_com, self._ft_origin, self._ft_rot_t, np.empty(6)
         )
 
@@ -536,116 +319,16 @@ class SimWorld:
         self.true_wrench = wrench
         self._push(self.ft.sample(t_capture, wrench))
 
-    # ----------------------------------------------------------------- gripper
-    def _switch_gripper(self, on: bool) -> None:
-        if not on:
-            if self.held_can is not None:
-                self._release("released")
-            self._gripper_tripped = False
-        self.gripper_on = on
-
-    def _release(self, why: str) -> None:
-        scene = self.scene
-        self.data.eq_active[scene.can_weld[self.held_can]] = 0
-        self.model.geom_conaffinity[scene.can_geom[self.held_can]] = CAN_BITS[1]
-        self.events.append((self.time, f"{why} can {self.held_can}"))
-        self.held_can = None
-
-    def _update_gripper(self) -> None:
-        if not self.gripper_on:
-            return
-        if self.held_can is not None:
-            force = self.holding_force()
-            if force > self.config.gripper.holding_force_limit:
-                self._release(f"overload {force:.1f} N dropped")
-                self._gripper_tripped = True
-            return
-        if not self._gripper_tripped:
-            can = self._can_at_cup()
-            if can is not None:
-                self._attach(can)
-
-    def holding_force(self) -> float:
-        """Norm of the weld's constraint force on the held can (N), 0 when nothing is held."""
-        if self.held_can is None:
-            return 0.0
-        d = self.data
-        # The weld's first three rows: its force.
-        weld = self.scene.can_weld[self.held_can]
-        return weld_force_kernel(d.efc_type, d.efc_id, d.efc_force, d.nefc, _EQUALITY, weld)
-
-    def _can_at_cup(self) -> int | None:
-        """The first can whose top face is at the cup (GripperConfig's capture limits), None for none."""
-        scene = self.scene
-        index = cup_kernel(
-            self._xpos,
-            self._xmat,
-            scene.tcp_body,
-            scene.tool_body,
-            self._can_bodies,
-            self._can_half_heights,
-            self._capture_limits,
-        )
-        return None if index < 0 else index
-
-    def _attach(self, index: int) -> None:
-        m, d, scene = self.model, self.data, self.scene
-        can, tool = scene.can_body[index], scene.tool_body
-        rot_can = d.xmat[can].reshape(3, 3)
-        weld = scene.can_weld[index]
-        # The weld holds the pose the can has now relative to the tool (tool pose in the can frame).
-        m.eq_data[weld, 3:6] = rot_can.T @ (d.xpos[tool] - d.xpos[can])
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, (rot_can.T @ d.xmat[tool].reshape(3, 3)).ravel())
-        m.eq_data[weld, 6:10] = quat
-        m.eq_data[weld, _RELPOSE_FROM_QPOS0] = 0.0
-        d.eq_active[weld] = 1
-        m.geom_conaffinity[scene.can_geom[index]] = HELD_CAN_CONAFFINITY
-        self.held_can = index
-        self.events.append((self.time, f"gripped can {index}"))
-
     # ----------------------------------------------------------------- truth
     def truth(self) -> Truth:
-        d, scene = self.data, self.scene
-        xpos, xmat = self._xpos, self._xmat
-        state = self.drive.state.copy()
-        corner = scene.link_body["plate_corner"]
-        return Truth(
-            time=self.time,
-            base_pose=state[0],
-            base_velocity=state[1],
-            base_acceleration=state[2],
-            base_twist=self.drive.body_twist(),
-            arm_q=d.qpos[self._aq].copy(),
-            arm_qdot=d.qvel[self._ad].copy(),
-            arm_setpoint=self.servo.setpoint.copy(),
-            tcp=_pose(xpos[scene.tcp_body], xmat[scene.tcp_body]),
-            plate=_pose(xpos[scene.plate_body], xmat[scene.plate_body]),
-            plate_corner=_pose(xpos[corner], xmat[corner]),
-            can_positions=xpos[self._can_bodies],
-            can_quaternions=self._xquat[self._can_bodies],
-            can_radii=self._can_radii.copy(),
-            can_heights=self._can_heights.copy(),
-            held_can=self.held_can,
-            wrench=self.true_wrench.copy(),
-            ft_offset=self.ft.offset.copy(),
-            imu_bias=self.imu.bias.copy(),
-            camera_delay=self.camera.delay,
-        )
+        """The world's true state now (never given to the controller)."""
+        return self._truth.read()
 
     def log_sample(self, out: np.ndarray) -> np.ndarray:
         """The few truths an episode logs each period, written into ``out`` (12 values): time; the true
         F/T force (3); base pose x, y, yaw and velocity x, y; the TCP position in the plate corner
         frame (3). The same values as from :meth:`truth`, without building all of it."""
-        return log_kernel(
-            out,
-            self.time,
-            self.true_wrench,
-            self.drive.state,
-            self._tcp_position,
-            self._corner_position,
-            self._corner_rot_t,
-        )
+        return self._truth.log_row(out)
 
     def description_q(self) -> np.ndarray:
         """The robot description's q (Pinocchio order) for the current MuJoCo state."""
