@@ -21,8 +21,8 @@ import statistics
 import time
 
 import numpy as np
-import pinocchio as pin
 import pink
+import pinocchio as pin
 from pink.tasks import FrameTask, RelativeFrameTask
 
 from mobitasc.robots import load_arrangement, load_urdf, part_urdf

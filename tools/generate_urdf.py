@@ -132,7 +132,7 @@ def arm_urdf() -> str:
 
 
 def base_urdf() -> str:
-    lx, ly, lz = BASE_SIZE
+    _lx, _ly, lz = BASE_SIZE
     top = BASE_BOTTOM + lz
     parts = ['<robot name="omni_base">', '<link name="odom"/>']
     for joint, parent, child, kind, axis, limit, vmax in (

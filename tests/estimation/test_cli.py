@@ -7,8 +7,8 @@ import pytest
 
 from mobitasc.cli import main as mobitasc
 from mobitasc.estimation import EST_COLUMNS, EstimatorConfig, EstimatorStats, estimate_log
-from mobitasc.io.logs.sensor_log import LogFormatError, read_log, write_sensor_log
 from mobitasc.estimation.synthetic import simulate
+from mobitasc.io.logs.sensor_log import LogFormatError, read_log, write_sensor_log
 
 HEADER = "sensor,t_capture,t_arrival,a,b,c\n"
 

@@ -13,7 +13,6 @@ import subprocess
 import sys
 import time
 
-from tests.experiments import campaign_episodes
 import numpy as np
 import pytest
 
@@ -22,6 +21,7 @@ from mobitasc.experiments.campaign import episode_seed, read_records, run_campai
 from mobitasc.experiments.campaign_summary import distribution, summarize, wilson_interval
 from mobitasc.experiments.campaign_workers import CampaignError, plain, run_one
 from mobitasc.experiments.scenario import load_scenario
+from tests.experiments import campaign_episodes
 
 TESTS = pathlib.Path(__file__).parents[2]  # the repository root: tests.* import from there
 SCENARIO = load_scenario(overrides=["cans.count=2"], seed=3)

@@ -5,8 +5,8 @@ import csv
 
 import numpy as np
 
-from mobitasc.io.logs.sensor_log import read_log
 from mobitasc.interface import Command
+from mobitasc.io.logs.sensor_log import read_log
 from mobitasc.sim import SimConfig, SimRobot
 from mobitasc.sim.export import TRUTH_COLUMNS, export_episode
 

@@ -12,12 +12,12 @@ import pytest
 from mobitasc import cli
 from mobitasc.estimation import BaseEstimator, EstimatorConfig
 from mobitasc.estimation.synthetic import simulate
-from mobitasc.interface import Command, Measurement
 from mobitasc.experiments.campaign import read_records
-from mobitasc.experiments.scenario import ScenarioError, load_scenario
 from mobitasc.experiments.episode import run_episode
-from mobitasc.sim import SimConfig, SimRobot
+from mobitasc.experiments.scenario import ScenarioError, load_scenario
+from mobitasc.interface import Command, Measurement
 from mobitasc.io.egm.faults import LinkFaultInjector
+from mobitasc.sim import SimConfig, SimRobot
 from mobitasc.sim.faults import FAULT_KINDS, LINK_KINDS, FaultsConfig
 
 WINDOW = (0.5, 1.5)  # s, the faults' window in the stream tests
@@ -151,7 +151,7 @@ def test_imu_bias_jump_and_encoder_slip_change_their_window_only(clean):
         for t, m in after.items():
             want = expect(before[t].values) if in_window(t) else before[t].values
             np.testing.assert_allclose(m.values, want, rtol=1e-12, atol=1e-12)
-        assert world.injector.counts[sensor == "imu" and "imu_bias_jump" or "encoder_slip"] == sum(map(in_window, before))
+        assert world.injector.counts[(sensor == "imu" and "imu_bias_jump") or "encoder_slip"] == sum(map(in_window, before))
 
 
 def test_non_finite_readings_reach_the_controller_from_every_sensor_and_are_rejected(clean):

@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from mobitasc.solver.qp import active_bounds, active_bounds_kernel, joint_limit_qp_data, joint_limit_qp_kernel, work_layout
+from mobitasc.solver.qp import (
+    active_bounds,
+    active_bounds_kernel,
+    joint_limit_qp_data,
+    joint_limit_qp_kernel,
+    work_layout,
+)
 from mobitasc.solver.wpinv import damped_pseudoinverse, pseudoinverse_kernel
 
 

@@ -3,15 +3,15 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from tests.conftest import ARM_HOME, BASE_NOMINAL
 
 from mobitasc.robots import ARM_JOINTS
 from mobitasc.solver import Damping, JointLimitQP, WeightedPseudoInverse
-from mobitasc.task.objectives import Manipulability, PlaneClearance, PreferredJointValue
 from mobitasc.task import FeatureChain, TaskController
 from mobitasc.task.limits import JointPositionLimit, JointVelocityLimit
-from mobitasc.task.spec import TaskSpecError
+from mobitasc.task.objectives import Manipulability, PlaneClearance, PreferredJointValue
 from mobitasc.task.presets import shelf_corner_task
+from mobitasc.task.spec import TaskSpecError
+from tests.conftest import ARM_HOME, BASE_NOMINAL
 
 
 def kkt_solution(A, b, weights, qdot_0):
@@ -238,7 +238,7 @@ def test_qp_slows_a_joint_before_its_position_limit(arm_fixed):
     j = ARM_JOINTS.index("joint_5_l")
     q = ARM_HOME.copy()
     q[j] = arm_fixed.position_upper[arm_fixed.joint_index("joint_5_l")] - 0.01
-    lower, upper = qp.bounds(q, limits)
+    _lower, upper = qp.bounds(q, limits)
     assert upper[j] == pytest.approx(10.0 * 0.01)
     A = np.zeros((1, 7))
     A[0, j] = 1.0

@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
-from tests.conftest import ARM_HOME, BASE_NOMINAL
 
 from mobitasc.errors import TaskSpecError
 from mobitasc.solver import Solver, WeightedPseudoInverse
 from mobitasc.task import ForceConstraint, TaskController, VelocityConstraint
 from mobitasc.task.presets import shelf_corner_task
+from tests.conftest import ARM_HOME, BASE_NOMINAL
 
 
 def test_step_rejects_bad_input_naming_the_argument(arm_fixed):

@@ -3,7 +3,6 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from tests.conftest import ARM_HOME, BASE_NOMINAL
 
 from mobitasc.task.chain import FeatureChain, feature_kernel, relative_features
 from mobitasc.task.constraints import constraint_kernel, constraint_step, track_kernel, track_references
@@ -12,6 +11,7 @@ from mobitasc.task.objectives.manipulability import Manipulability, log_manipula
 from mobitasc.task.objectives.plane_clearance import plane_distance, plane_distance_kernel
 from mobitasc.task.objectives.posture import posture_kernel, posture_velocity
 from mobitasc.task.presets import shelf_corner_task
+from tests.conftest import ARM_HOME, BASE_NOMINAL
 
 
 def test_feature_kernel_equals_its_numpy_definition(arm_on_base):

@@ -43,7 +43,16 @@ import numpy as np
 
 from mobitasc.estimation.config import EstimatorConfig
 from mobitasc.estimation.ekf import EkfCore
-from mobitasc.estimation.model import CAMERA, IMU, N_STATES, OMEGA, PSI, SENSOR_CODES, PlanarBaseModel, initial_covariance
+from mobitasc.estimation.model import (
+    CAMERA,
+    IMU,
+    N_STATES,
+    OMEGA,
+    PSI,
+    SENSOR_CODES,
+    PlanarBaseModel,
+    initial_covariance,
+)
 from mobitasc.estimation.oosm import OOSM_METHODS, REANCHOR, Al1, History, reanchor, replay
 from mobitasc.interface import Measurement
 from mobitasc.spatial import wrap_angle
@@ -119,7 +128,7 @@ class BaseEstimator:
 
     def __init__(
         self,
-        config: EstimatorConfig = EstimatorConfig(),  # noqa: B008 (frozen, safe to share)
+        config: EstimatorConfig = EstimatorConfig(),
         method: str = "replay",
         initial_pose=(0.0, 0.0, 0.0),
         initial_time: float = 0.0,
@@ -330,7 +339,7 @@ def estimate_row(state: BaseState) -> tuple[float, ...]:
 def estimate_log(
     measurements: Iterable[Measurement],
     method: str = "replay",
-    config: EstimatorConfig = EstimatorConfig(),  # noqa: B008 (frozen, safe to share)
+    config: EstimatorConfig = EstimatorConfig(),
     initial_pose=None,
     initial_time: float | None = None,
     stats: EstimatorStats | None = None,

@@ -82,7 +82,7 @@ def run_one(episode: Episode, scenario: Scenario, index: int) -> dict:
         record = {**head, **plain(metrics), **head}
         record.setdefault("wall_s", time.perf_counter() - start)
         return record
-    except Exception as error:  # noqa: BLE001 (any failure of the episode is its record)
+    except Exception as error:
         return failure(index, scenario.seed, f"error: {type(error).__name__}: {error}",
                        traceback.format_exc(), time.perf_counter() - start)
 
@@ -136,7 +136,7 @@ def _pool_pass(episode: Episode, queue: collections.deque, workers: int):
                 except concurrent.futures.process.BrokenProcessPool:
                     broken.append(task)
                     continue
-                except Exception as error:  # noqa: BLE001 (the record did not come back, e.g. unpicklable)
+                except Exception as error:
                     record = failure(task[0], task[1].seed, f"error: {type(error).__name__}: {error}",
                                      traceback.format_exc())
                 yield record
@@ -153,7 +153,7 @@ def _isolated(episode: Episode, task: Task) -> typing.Iterator[dict]:
         record = executor.submit(run_one, episode, task[1], task[0]).result()
     except concurrent.futures.process.BrokenProcessPool as error:
         record = failure(task[0], task[1].seed, "crash: the worker process died", repr(error))
-    except Exception as error:  # noqa: BLE001 (as in _pool_pass)
+    except Exception as error:
         record = failure(task[0], task[1].seed, f"error: {type(error).__name__}: {error}", traceback.format_exc())
     finally:
         executor.shutdown(wait=False, cancel_futures=True)

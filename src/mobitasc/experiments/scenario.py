@@ -26,10 +26,8 @@ import yaml
 
 from mobitasc.errors import ScenarioError
 from mobitasc.estimation import OOSM_METHODS, EstimatorConfig
-from mobitasc.fields import bounded, check_fields, described, describe
+from mobitasc.fields import bounded, check_fields, describe, described
 from mobitasc.sim import SimConfig
-
-
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,13 +1,15 @@
 """The MuJoCo world that stands in for the robot: scene, drives, sensors and the robot interface."""
 
+from mobitasc.io.logs.sensor_log import write_sensor_log
 from mobitasc.sim.base_drive import (
     BaseDrive,
     BaseDriveConfig,
     StartPoseConfig,
     WheelKinematics,
 )
-from mobitasc.io.logs.sensor_log import write_sensor_log
+from mobitasc.sim.config import SimConfig
 from mobitasc.sim.export import export_episode, write_truth
+from mobitasc.sim.gripper import GripperConfig
 from mobitasc.sim.paths import (
     BasePath,
     CirclePath,
@@ -19,8 +21,6 @@ from mobitasc.sim.paths import (
 from mobitasc.sim.scene import CanConfig, SceneConfig, StandConfig, build_scene
 from mobitasc.sim.sensors import CameraConfig, FtConfig, ImuConfig, WheelEncoderConfig
 from mobitasc.sim.servo import ServoConfig
-from mobitasc.sim.config import SimConfig
-from mobitasc.sim.gripper import GripperConfig
 from mobitasc.sim.truth import Truth
 from mobitasc.sim.world import SimRobot, SimWorld
 

@@ -29,7 +29,6 @@ from mobitasc.fields import Range, bounded, check_fields
 from mobitasc.sim.paths import BasePath
 from mobitasc.sim.validate import check_pair
 
-
 _WHEEL_XY = Range(-2.0, 2.0, "m")  # a wheel's contact point (x or y) in the body frame
 
 

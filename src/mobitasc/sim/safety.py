@@ -14,8 +14,8 @@ import math
 import mujoco
 import numpy as np
 
-from mobitasc.robots import ARM_JOINTS
 from mobitasc.jit import choose
+from mobitasc.robots import ARM_JOINTS
 from mobitasc.sim._kernels import contact_force_kernel, joint_limit_kernel, robot_contact_force_kernel
 from mobitasc.sim.scene import ARM_BITS
 

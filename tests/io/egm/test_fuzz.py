@@ -11,10 +11,8 @@ import time
 
 import numpy as np
 import pytest
-from tests.io.egm.fakes import HOME, KinematicArm
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from tests.io.egm.test_codec import messages, to_pb
 
 from mobitasc.interface import Measurement
 from mobitasc.io.egm import codec as egm
@@ -22,6 +20,8 @@ from mobitasc.io.egm import side_channel as sc
 from mobitasc.io.egm.codec import EgmDecodeError
 from mobitasc.io.egm.link import EgmLinkConfig, EgmRobotInterface, joints_to_egm
 from mobitasc.io.egm.server import EgmRobotServer
+from tests.io.egm.fakes import HOME, KinematicArm
+from tests.io.egm.test_codec import messages, to_pb
 
 try:
     from abb_robot_client._egm_protobuf import egm_pb2

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.io.egm.fakes import HOME, KinematicArm, serve_recording
 
 from mobitasc.interface import Command
 from mobitasc.io.egm import codec as egm
@@ -28,6 +27,7 @@ from mobitasc.io.egm.link import (
 )
 from mobitasc.io.egm.server import EgmRobotServer
 from mobitasc.io.egm.server import main as egm_server_main
+from tests.io.egm.fakes import HOME, KinematicArm, serve_recording
 
 PERIOD = 0.004
 

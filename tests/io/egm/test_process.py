@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from tests.io.egm.fakes import KinematicArm
 
 from mobitasc.interface import Command
 from mobitasc.io.egm.process import EgmRobotProcess, RobotProcessError
+from tests.io.egm.fakes import KinematicArm
 
 
 class CountingArm(KinematicArm):

@@ -29,8 +29,9 @@ import functools
 import math
 import operator
 import struct
-from mobitasc.errors import MobitascError
 from typing import Any, ClassVar
+
+from mobitasc.errors import MobitascError
 
 __all__ = [
     "EgmCartesian",

@@ -32,10 +32,10 @@ import traceback
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from mobitasc.errors import LinkError
 from mobitasc.interface import Command, Feedback, RobotInterface
 from mobitasc.io.egm.link import EgmLinkConfig, EgmLinkStats, EgmRobotInterface
 from mobitasc.io.egm.server import EgmRobotServer
-from mobitasc.errors import LinkError
 
 if TYPE_CHECKING:
     from mobitasc.io.egm.faults import LinkFaultInjector
@@ -210,7 +210,7 @@ def _robot_side(factory, conn, controller_egm, controller_side, stop, comm_timeo
         finally:
             server.close()
         conn.send(("result", _result_of(robot), dataclasses.asdict(stats)))
-    except BaseException:  # noqa: BLE001 (every failure is reported; the process exits after it)
+    except BaseException:
         try:
             conn.send(("error", traceback.format_exc(), _result_of(robot)))
         except (OSError, EOFError):

@@ -34,8 +34,8 @@ import struct
 
 import numpy as np
 
-from mobitasc.interface import SENSORS, Command, Measurement
 from mobitasc.errors import MobitascError
+from mobitasc.interface import SENSORS, Command, Measurement
 
 __all__ = [
     "MAX_MEASUREMENTS_PER_RECORD",
