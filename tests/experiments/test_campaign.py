@@ -23,6 +23,8 @@ from mobitasc.experiments.campaign_workers import CampaignError, plain, run_one
 from mobitasc.experiments.scenario import load_scenario
 from tests.experiments import campaign_episodes
 
+pytestmark = pytest.mark.episode  # campaigns of simulated episodes
+
 TESTS = pathlib.Path(__file__).parents[2]  # the repository root: tests.* import from there
 SCENARIO = load_scenario(overrides=["cans.count=2"], seed=3)
 

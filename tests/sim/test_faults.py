@@ -229,6 +229,7 @@ def test_estimator_reanchors_after_an_imu_bias_jump_and_a_camera_jump():
 ONE_CAN = ["cans.count=1", "time_limit=40"]
 
 
+@pytest.mark.episode
 def test_a_push_during_contact_stops_and_retracts_holding_the_can():
     metrics = run_episode(load_scenario(overrides=ONE_CAN + ["faults.contact_push.enabled=true"]))
     assert metrics["outcome"].startswith("force") and "above the safety limit 25.0 N" in metrics["outcome"]
@@ -237,12 +238,14 @@ def test_a_push_during_contact_stops_and_retracts_holding_the_can():
     assert not metrics["unsafe"] and metrics["max_true_force_n"] < 25.0 and metrics["cans_lost"] == 0
 
 
+@pytest.mark.episode
 def test_a_camera_dropout_in_contact_degrades_and_recovers():
     metrics = run_episode(load_scenario(overrides=ONE_CAN + ["faults.camera_dropout.enabled=true"]))
     assert metrics["injected_faults"]["camera_dropout"] >= 10  # 5 s at 3 Hz, less the usual dropouts
     assert metrics["outcome"] == "ok" and not metrics["unsafe"] and metrics["cans_lost"] == 0
 
 
+@pytest.mark.episode
 def test_non_finite_readings_on_every_sensor_do_not_crash_an_episode():
     overrides = ["cans.count=1", "time_limit=8", "faults.non_finite.enabled=true", "faults.non_finite.start=0",
                  "faults.non_finite.magnitude=0.2"]
@@ -252,6 +255,7 @@ def test_non_finite_readings_on_every_sensor_do_not_crash_an_episode():
     assert metrics["estimator_rejections"] > 0 and not metrics["unsafe"]
 
 
+@pytest.mark.episode
 def test_an_egm_outage_stops_the_arm_and_the_session_resumes():
     metrics = run_episode(load_scenario(overrides=ONE_CAN + ["faults.egm_outage.enabled=true"]))
     assert metrics["link"] == "egm" and metrics["outcome"] == "ok" and metrics["cans_placed"] == 1
@@ -265,6 +269,7 @@ def test_an_egm_outage_stops_the_arm_and_the_session_resumes():
     assert server["ended_by"] == "stop_event" and not metrics["unsafe"] and metrics["cans_lost"] == 0
 
 
+@pytest.mark.episode
 def test_ten_percent_egm_packet_loss_still_places_the_can():
     metrics = run_episode(load_scenario(overrides=ONE_CAN + ["faults.egm_packet_loss.enabled=true"]))
     assert metrics["link"] == "egm" and metrics["outcome"] == "ok" and metrics["cans_placed"] == 1
@@ -274,6 +279,7 @@ def test_ten_percent_egm_packet_loss_still_places_the_can():
     assert not metrics["unsafe"] and metrics["cans_lost"] == 0
 
 
+@pytest.mark.episode
 def test_faults_all_campaign_counts_crashes_unsafe_and_lost_cans_per_kind(tmp_path, capsys):
     out = tmp_path / "faults"
     argv = ["campaign", "--faults", "all", "--episodes", str(len(FAULT_KINDS)), "--workers", "2",

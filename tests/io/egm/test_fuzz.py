@@ -98,6 +98,7 @@ def _timed(fn, *args):
     return out, time.perf_counter() - t0
 
 
+@pytest.mark.episode  # a live link and robot over loopback
 def test_bulk_malformed_datagrams():
     rng = np.random.default_rng(20240607)
     robot_valid = [_valid_robot(s, rng) for s in range(1, 60)]

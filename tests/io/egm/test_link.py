@@ -29,6 +29,8 @@ from mobitasc.io.egm.server import EgmRobotServer
 from mobitasc.io.egm.server import main as egm_server_main
 from tests.io.egm.fakes import HOME, KinematicArm, serve_recording
 
+pytestmark = pytest.mark.episode  # real-time UDP sessions over loopback
+
 PERIOD = 0.004
 
 

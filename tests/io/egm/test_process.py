@@ -7,6 +7,8 @@ from mobitasc.interface import Command
 from mobitasc.io.egm.process import EgmRobotProcess, RobotProcessError
 from tests.io.egm.fakes import KinematicArm
 
+pytestmark = pytest.mark.episode  # a robot process behind the link, in real time
+
 
 class CountingArm(KinematicArm):
     def result(self) -> dict:
