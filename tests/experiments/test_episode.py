@@ -64,16 +64,16 @@ def test_the_odometry_carries_the_estimate_and_its_covariance(tmp_path):
 
 
 def test_a_crashed_run_leaves_a_readable_log(tmp_path, monkeypatch):
-    step = episode.PickAndPlace.step
+    decide = episode.PickAndPlace.decide
     calls = []
 
-    def failing(self, feedback):
+    def failing(self, feedback, base):
         calls.append(1)
         if len(calls) > 300:
             raise RuntimeError("strategy fault")
-        return step(self, feedback)
+        return decide(self, feedback, base)
 
-    monkeypatch.setattr(episode.PickAndPlace, "step", failing)
+    monkeypatch.setattr(episode.PickAndPlace, "decide", failing)
     metrics = run_episode(load_scenario(overrides=SHORT), tmp_path)
     assert metrics["outcome"] == "crash: RuntimeError: strategy fault" and metrics["aborted"]
     by_mcap, by_rosbags = _read_back(tmp_path)

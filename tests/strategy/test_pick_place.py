@@ -6,24 +6,39 @@ import numpy as np
 import pytest
 
 from mobitasc import cli
+from mobitasc.estimation.tracker import EstimatorTracker
 from mobitasc.experiments.scenario import load_scenario
-from mobitasc.experiments.episode import run_episode
-from mobitasc._kernels import SENSED_SIZE, plate_force_kernel, sense_kernel, sensed_views
-from mobitasc.strategy.pick_place import MIN_APPROACH_TIME, MinJerk, Phase, PickAndPlace
+from mobitasc.experiments.episode import knowledge_of, run_episode
+from mobitasc.loop import cycle
+from mobitasc.strategy.joint_goals import JointGoals
+from mobitasc.strategy.moves import MinJerk
+from mobitasc.strategy.pick_place import MIN_APPROACH_TIME, Phase, PickAndPlace
 from mobitasc.sim import SimRobot
-from mobitasc.spatial import planar_rotation, wrap_angle
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
 PAPER_ORDER = ["pick_approach", "pick_descend", "pick_lift", "transport", "approach", "contact_z", "contact_y", "contact_x", "release", "retract", "done"]
 
 
-def _started(scenario):
-    """The simulated robot and the strategy for ``scenario``, started: (robot, machine, first feedback)."""
-    robot = SimRobot(scenario.sim, seed=scenario.seed)
-    machine = PickAndPlace(scenario, robot.world.robot)
-    feedback = robot.start()
-    machine.start(feedback)
-    return robot, machine, feedback
+class Started:
+    """The simulated robot, the estimator tracker and the strategy for ``scenario``, started; cycled by :func:`cycle`."""
+
+    def __init__(self, scenario):
+        self.robot = robot = SimRobot(scenario.sim, seed=scenario.seed)
+        self.dt = dt = scenario.sim.control_period
+        self.machine = PickAndPlace(scenario.strategy, knowledge_of(scenario.sim.scene), robot.world.robot, dt)
+        self.tracker = EstimatorTracker(scenario.estimator, scenario.estimator_method, dt, scenario.strategy.pose_smoothing)
+        self.feedback = robot.start()
+        self.machine.start(self.feedback)
+
+    def step(self):
+        command, record = cycle(self.feedback, self.tracker, self.machine, self.dt)
+        self.feedback = self.robot.exchange(command)
+        return record
+
+    def run_until(self, done, limit=40.0):
+        """Step until done() holds (or ``limit`` s of simulated time)."""
+        while self.feedback.time < limit and not done():
+            self.step()
 
 
 @pytest.fixture(scope="module")
@@ -75,11 +90,11 @@ def test_the_far_can_is_reached_near_the_preferred_posture():
     # The joint-space transport's target: checked with the robot's kinematics, independent of the solver.
     scenario = load_scenario(overrides=ONE_CAN)
     robot = SimRobot(scenario.sim, seed=scenario.seed)
-    machine = PickAndPlace(scenario, robot.world.robot)
-    machine.chi_u[:] = (0.42 + 0.07, 0.22 - 0.07, 0.05)  # the base off its centre and turned
+    goals = JointGoals(robot.world.robot, scenario.strategy, np.asarray(scenario.sim.arm_home))
+    chi_u = np.array([0.42 + 0.07, 0.22 - 0.07, 0.05])  # the base off its centre and turned
     goal = np.array([0.055, 0.21, 0.19, 0.0, 0.0, np.pi])
-    q = machine._solve_place(goal)
-    y = machine._outputs_at(machine.place, q)
+    q = goals.solve_place(goal, chi_u)
+    y = goals.place_outputs(q, chi_u)
     assert np.abs(y[:3] - goal[:3]).max() < 2e-4
     model = robot.world.robot
     lower, upper = model.position_lower[-7:], model.position_upper[-7:]
@@ -88,10 +103,11 @@ def test_the_far_can_is_reached_near_the_preferred_posture():
 
 def test_a_search_without_contact_ends_in_a_safe_hold_with_the_can():
     scenario = load_scenario(overrides=ONE_CAN + ["strategy.search_distance_z=0.005"])
-    robot, machine, feedback = _started(scenario)
+    episode = Started(scenario)
+    robot, machine = episode.robot, episode.machine
     hold_z = None
-    while feedback.time < 30 and not (machine.phase == Phase.SAFE_HOLD and feedback.time - machine.phase_start > 1.5):
-        feedback = robot.exchange(machine.step(feedback))
+    while episode.feedback.time < 30 and not (machine.phase == Phase.SAFE_HOLD and episode.feedback.time - machine.phase_start > 1.5):
+        episode.step()
         if machine.phase == Phase.SAFE_HOLD and hold_z is None:
             hold_z = machine.last.y[2]
     assert machine.phase == Phase.SAFE_HOLD
@@ -113,17 +129,11 @@ def test_run_command_and_a_bad_override(tmp_path, capsys):
     assert "sim.camera.dely: unknown key 'dely'" in capsys.readouterr().err
 
 
-def _run_until(robot, machine, feedback, done, limit=40.0):
-    """Step the episode until done(feedback) holds (or ``limit`` s of simulated time)."""
-    while feedback.time < limit and not done(feedback):
-        feedback = robot.exchange(machine.step(feedback))
-    return feedback
-
-
 def test_the_pick_measures_how_far_the_can_reaches_below_the_cup_and_the_z_search_is_short():
     scenario = load_scenario(overrides=ONE_CAN)
-    robot, machine, feedback = _started(scenario)
-    feedback = _run_until(robot, machine, feedback, lambda _: machine.phase == Phase.PICK_LIFT)
+    episode = Started(scenario)
+    robot, machine = episode.robot, episode.machine
+    episode.run_until(lambda: machine.phase == Phase.PICK_LIFT)
     truth = robot.world.truth()
     k = machine.current.index
     bottom = truth.can_positions[k][2] - truth.can_heights[k] / 2  # the can still stands on the stand
@@ -132,21 +142,22 @@ def test_the_pick_measures_how_far_the_can_reaches_below_the_cup_and_the_z_searc
     assert -5e-4 < gap < scenario.sim.gripper.capture_distance + 5e-4
     # The z search starts with the can's bottom search_clearance above the plate: it lasts
     # about that distance at the search speed (plus the force build-up), not the height range.
-    feedback = _run_until(robot, machine, feedback, lambda _: machine.phase == Phase.CONTACT_Y)
+    episode.run_until(lambda: machine.phase == Phase.CONTACT_Y)
     (start,) = [t for t, name in machine.transitions if name == "contact_z"]
     s = scenario.strategy
-    assert feedback.time - start < (s.search_clearance + 0.005) / s.search_speed_z + 0.3
+    assert episode.feedback.time - start < (s.search_clearance + 0.005) / s.search_speed_z + 0.3
 
 
 def test_the_approach_moves_at_its_speed_and_ends_with_the_can_just_above_the_plate():
     scenario = load_scenario(overrides=ONE_CAN)
     s = scenario.strategy
-    robot, machine, feedback = _started(scenario)
+    episode = Started(scenario)
+    robot, machine = episode.robot, episode.machine
     legs = []
-    while feedback.time < 40.0 and machine.phase != Phase.CONTACT_Z:
+    while episode.feedback.time < 40.0 and machine.phase != Phase.CONTACT_Z:
         if machine.phase == Phase.APPROACH and (not legs or legs[-1] is not machine.move):
             legs.append(machine.move)
-        feedback = robot.exchange(machine.step(feedback))
+        episode.step()
     # Level to above the search start (the few centimetres the base drove during the transport),
     # then down: each at approach_speed on average, none shorter than MIN_APPROACH_TIME.
     assert len(legs) == 2
@@ -155,7 +166,7 @@ def test_the_approach_moves_at_its_speed_and_ends_with_the_can_just_above_the_pl
         assert leg.duration == pytest.approx(max(MIN_APPROACH_TIME, distance / s.approach_speed))
     assert legs[0].duration < legs[1].duration
     (start,) = [t for t, name in machine.transitions if name == "approach"]
-    assert feedback.time - start < legs[0].duration + legs[1].duration + 0.5
+    assert episode.feedback.time - start < legs[0].duration + legs[1].duration + 0.5
     # Where the z search starts, the held can's bottom is search_clearance above the plate (truth).
     truth = robot.world.truth()
     k = machine.current.index
@@ -168,14 +179,15 @@ def test_the_transport_keeps_the_held_can_clear_of_the_stand_and_the_plate():
     import mujoco
 
     scenario = load_scenario(overrides=["cans.count=2", "time_limit=40"])
-    robot, machine, feedback = _started(scenario)
+    episode = Started(scenario)
+    robot, machine = episode.robot, episode.machine
     model, data = robot.world.model, robot.world.data
     cans = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"can_{i}") for i in range(2)]
     plate = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "plate")
     plate_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == plate]
     clearance = {}
-    while feedback.time < 40.0 and not machine.finished:
-        feedback = robot.exchange(machine.step(feedback))
+    while episode.feedback.time < 40.0 and not machine.finished:
+        episode.step()
         if machine.phase == Phase.TRANSPORT:
             k = machine.current.index
             others = [cans[1 - k], *plate_geoms]
@@ -209,89 +221,21 @@ def test_a_min_jerk_move_runs_on_its_own_clock():
 
 def test_a_move_the_arm_cannot_follow_slows_down():
     scenario = load_scenario(overrides=ONE_CAN)
-    robot, machine, feedback = _started(scenario)
-    feedback = _run_until(robot, machine, feedback, lambda f: f.time > 0.5)
+    episode = Started(scenario)
+    machine = episode.machine
+    episode.run_until(lambda: episode.feedback.time > 0.5)
     assert machine.phase == Phase.PICK_APPROACH and machine.move_speed == 1.0
     clock = machine.move._clock
     machine.pick.solver.softened = True  # as if the last solve had to relax the outputs
-    feedback = robot.exchange(machine.step(feedback))
+    episode.step()
     assert machine.move_speed == 0.5
     assert machine.move._clock - clock == pytest.approx(0.5 * scenario.sim.control_period)
     for _ in range(10):
         machine.pick.solver.softened = True
-        feedback = robot.exchange(machine.step(feedback))
+        episode.step()
     assert machine.move_speed == pytest.approx(0.1)  # never below a tenth: the move still ends
     assert not machine.pick.solver.softened  # this pose is well inside the arm's reach
-    feedback = robot.exchange(machine.step(feedback))
+    episode.step()
     assert machine.move_speed == pytest.approx(0.1 + scenario.sim.control_period / 0.1)  # taking up real time
 
 
-def _plate_force_reference(readings, inertia, alpha, tare_gains):
-    """The F/T steps of PickAndPlace._sense written out with numpy, one reading at a time."""
-    last, count, force, tare, out = np.full((3, 3), np.nan), 0, np.zeros(3), np.zeros(3), []
-    for wrench, (ix, iy), gain in zip(readings, inertia, tare_gains):
-        finite = wrench is not None and len(wrench) == 6 and np.all(np.isfinite(wrench))
-        if finite:
-            last[count % 3] = wrench[:3]
-            if count == 0:
-                last[1:] = wrench[:3]
-            median = np.median(last, axis=0) + (ix, iy, 0.0)
-            if count == 0:
-                force, tare = median.copy(), median.copy()
-            count += 1
-            force = force + alpha * (median - force)
-        if gain > 0:
-            tare = tare + gain * (force - tare)
-        out.append((count if finite else -1, force - tare))
-    return out
-
-
-def test_the_plate_force_kernel_equals_its_numpy_steps():
-    rng = np.random.default_rng(4)
-    readings = [rng.normal(0.0, 3.0, 6) for _ in range(40)]
-    readings[5] = None
-    readings[9][2] = np.nan
-    readings[13] = np.zeros(3)  # wrong length: no reading
-    readings[20][:3] += (0.0, 0.0, 40.0)  # a single spike: the median drops it
-    inertia = rng.normal(0.0, 0.5, (40, 2))
-    tare_gains = [0.004 if i < 25 else 0.0 for i in range(40)]  # the tare holds in contact
-    expected = _plate_force_reference(readings, inertia, 0.2, tare_gains)
-    last, count = np.full((3, 3), np.nan), 0
-    force, tare, contact, on_f2 = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6)
-    for wrench, (ix, iy), gain, (count_ref, contact_ref) in zip(readings, inertia, tare_gains, expected):
-        result = plate_force_kernel(np.empty(0) if wrench is None else wrench, last, count, ix, iy, 0.2, gain,
-                                    force, tare, contact, on_f2)
-        assert result == count_ref
-        count = result if result >= 0 else count
-        np.testing.assert_allclose(contact, contact_ref, rtol=0, atol=1e-12)
-        np.testing.assert_array_equal(on_f2[:3], -contact)
-
-
-def test_the_sense_kernel_smooths_the_pose_and_adds_the_plate_inertia():
-    rng = np.random.default_rng(7)
-    mass, alpha, gain, dt = 1.3, 0.2, 0.08, 0.004
-    sensed = np.zeros(SENSED_SIZE)
-    views = sensed_views(sensed)
-    views["ft_last"][:] = np.nan
-    chi_u = np.array([0.5, -0.2, np.pi - 0.01])
-    views["chi_u"][:] = chi_u
-    readings, inertia, count = [], [], 0
-    for k in range(30):
-        # The estimate's yaw crosses pi: the error is the short way round.
-        estimate = np.array([0.5, -0.2, -np.pi + 0.02]) + rng.normal(0.0, 0.01, 3)
-        rate, acceleration = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 2.0, 2)
-        views["estimate"][:], views["chi_u_dot"][:], views["base_acceleration"][:] = estimate, rate, acceleration
-        smooth = k != 4  # no estimator yet: chi_u stays
-        if smooth:
-            error = estimate - chi_u
-            error[2] = wrap_angle(error[2])
-            chi_u = chi_u + rate * dt + gain * (error - rate * dt)
-        inertia.append(mass * planar_rotation(chi_u[2]).T @ acceleration)
-        readings.append(rng.normal(0.0, 3.0, 6))
-        count = sense_kernel(readings[-1], sensed, count, mass, alpha, 0.004, gain, dt, smooth)
-        np.testing.assert_allclose(views["chi_u"], chi_u, rtol=0, atol=1e-12)
-        assert abs(chi_u[2] - np.pi) < 0.1 or abs(chi_u[2] + np.pi) < 0.1
-    expected = _plate_force_reference(readings, inertia, alpha, [0.004] * len(readings))
-    assert count == expected[-1][0]
-    np.testing.assert_allclose(views["contact_force"], expected[-1][1], rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(views["force_on_f2"][:3], -views["contact_force"])

@@ -1,7 +1,8 @@
 """One pick-and-place episode: the strategy against a robot, its log, metrics and figures; the command.
 
-The loop is the same for every robot: feedback -> :class:`~mobitasc.strategy.pick_place.PickAndPlace`
--> command. In the simulated world the truth (true forces, the base's true pose, the cans) is read
+The loop is the same for every robot: :func:`mobitasc.loop.run` (feedback -> estimator tracker ->
+:class:`~mobitasc.strategy.pick_place.PickAndPlace` -> task controller -> command), its records
+logged here. In the simulated world the truth (true forces, the base's true pose, the cans) is read
 only for the log and the metrics, never by the strategy: :class:`TruthRecorder` wraps the simulated
 robot and keeps it. The robot runs in this process (``link="inproc"``, as fast as it computes) or,
 with ``link="egm"``, in a spawned process behind the EGM link in real time (4 ms cycles over
@@ -10,7 +11,9 @@ go through the one loop and are judged alike. Link faults (``faults.egm_*``) nee
 an episode that has one enabled runs over it unless told otherwise.
 
 A run with an output directory also logs what the controller saw and estimated as ROS 2 topics in
-an MCAP bag (``rosbag/``, :class:`RunLog`).
+an MCAP bag (``rosbag/``, :class:`~mobitasc.io.logs.run_log.RunLog`). What the strategy knows of
+the stand and the cans (:class:`~mobitasc.strategy.knowledge.WorldKnowledge`) comes from the
+scenario's scene settings (:func:`knowledge_of`), not from the simulator.
 """
 
 from __future__ import annotations
@@ -29,17 +32,19 @@ import time
 import typing
 
 import numpy as np
-import pinocchio as pin
 import tyro
 from numba import njit
 
-from mobitasc.estimation.model import OMEGA, PSI
+from mobitasc.estimation.tracker import EstimatorTracker
 from mobitasc.interface import Command, Feedback, RobotInterface
 from mobitasc.io.egm.process import EgmRobotProcess
 from mobitasc.io.logs.bag import McapLogWriter
-from mobitasc.robots import ARM_JOINTS, BASE_JOINTS, load_arrangement
+from mobitasc.io.logs.run_log import RunLog
+from mobitasc.loop import CycleRecord, run
+from mobitasc.robots import load_arrangement
 from mobitasc.experiments.scenario import Scenario, ScenarioError, load_scenario, save_scenario
-from mobitasc.strategy.pick_place import ESTIMATOR_PERIOD, PAPER_STATE, Phase, PickAndPlace
+from mobitasc.strategy.knowledge import WorldKnowledge
+from mobitasc.strategy.pick_place import CanRecord, Phase, PickAndPlace
 from mobitasc.sim import SimRobot
 from mobitasc.io.egm.faults import LinkFaultInjector
 from mobitasc.sim.world import Truth
@@ -67,9 +72,7 @@ FEEDBACK_WATCHDOG_CYCLES = 3.25
 SETTLE_TIME = 0.5
 TOUCH_TOLERANCE = 0.002  # m: a can touches a wall or its neighbour within this gap
 UPRIGHT_TOLERANCE = math.radians(5.0)
-
-
-_NO_VELOCITY = np.zeros(3)  # the place's yd_dot columns while the pick is active
+_PHASE_INDEX = {phase: i for i, phase in enumerate(Phase)}  # the log's phase column
 
 
 @njit(cache=True)
@@ -86,11 +89,20 @@ def _in_frame(pose: np.ndarray, point: np.ndarray) -> np.ndarray:
     return pose[:3, :3].T @ (point - pose[:3, 3])
 
 
-def judge_cans(truth, machine: PickAndPlace, plate_inner: float) -> list[dict]:
+def knowledge_of(scene) -> WorldKnowledge:
+    """What the controller is told of the stand and the cans: the scene's settings, not its draws."""
+    cans, stand = scene.cans, scene.stand
+    return WorldKnowledge(
+        stand_center=tuple(stand.center), stand_top=stand.top, can_count=cans.count, can_spacing=cans.spacing,
+        can_radius_range=tuple(cans.radius_range), can_height_range=tuple(cans.height_range),
+    )
+
+
+def judge_cans(truth, records: list[CanRecord], plate_inner: float) -> list[dict]:
     """Per can: placed (upright, inside, touching the wall or the previous can), error to the ideal place."""
     corner = truth.plate_corner
     results, ideal_y = [], 0.0
-    for order, record in enumerate(machine.cans):
+    for order, record in enumerate(records):
         k = record.index
         radius, height = truth.can_radii[k], truth.can_heights[k]
         centre = _in_frame(corner, truth.can_positions[k])
@@ -105,7 +117,7 @@ def judge_cans(truth, machine: PickAndPlace, plate_inner: float) -> list[dict]:
             touches_y = centre[1] - radius < TOUCH_TOLERANCE
             ideal_y = radius
         else:
-            previous = machine.cans[order - 1].index
+            previous = records[order - 1].index
             gap = np.linalg.norm(centre[:2] - _in_frame(corner, truth.can_positions[previous])[:2]) - radius - truth.can_radii[previous]
             touches_y = gap < TOUCH_TOLERANCE
             ideal_y += truth.can_radii[previous] + radius
@@ -217,67 +229,32 @@ class TruthRecorder(RobotInterface):
         return self._result
 
 
-class RunLog:
-    """The controller's view of a run as ROS 2 topics (:mod:`mobitasc.io.logs.bag`).
+class ControlLog:
+    """The loop's records as CONTROL_COLUMNS rows (stamped with the end of the cycle, as the truth
+    is), and the run's bag when it has one: a :class:`~mobitasc.loop.CycleLog`."""
 
-    /joint_states: the measured arm joints each control cycle; /imu, /ft: each reading the controller
-    received (stamped when captured); /odom: the estimator's base pose and body twist with their
-    covariances, at the estimator's rate; /tf at the same rate: world -> base_link (the smoothed
-    pose the controller acts on, chi_u) and world -> tcp_l (the controller's forward kinematics
-    with that pose).
-    """
-
-    def __init__(self, writer: McapLogWriter, description):
-        self.writer = writer
-        self.model = description.model
-        self.data = self.model.createData()  # its own: the task chains keep state in theirs
-        self.q = description.neutral()
-        self.arm = description.joint_indices(ARM_JOINTS)
-        self.base = description.joint_indices(BASE_JOINTS)
-        self.tcp = description.frame_id("tcp_l")
-        self.next_estimate = 0.0
+    def __init__(self, capacity: int, bag: RunLog | None):
+        self.rows = np.empty((capacity, len(CONTROL_COLUMNS)))  # one per cycle, written in place
+        self.count = 0
+        self.bag = bag
+        self._phase, self._phase_index = None, 0
+        self.time = 0.0  # s, of the latest feedback (where a lost link left the controller)
 
     def feedback(self, feedback: Feedback) -> None:
-        writer = self.writer
-        writer.write_joint_state(feedback.time, ARM_JOINTS, feedback.q)
-        for measurement in feedback.measurements:
-            if measurement.sensor == "imu":
-                ax, ay, wz = measurement.values
-                writer.write_imu(measurement.t_capture, (0.0, 0.0, wz), (ax, ay, 0.0))
-            elif measurement.sensor == "ft":
-                writer.write_wrench(measurement.t_capture, measurement.values)
+        self.time = feedback.time
+        if self.bag is not None:
+            self.bag.feedback(feedback)
 
-    def estimate(self, feedback: Feedback, machine: PickAndPlace) -> None:
-        t = feedback.time
-        if machine.estimator is None or t < self.next_estimate - 1e-9:
-            return
-        self.next_estimate = t + ESTIMATOR_PERIOD
-        state = machine.estimator.estimate(t)  # a prediction: the filter is left as it is
-        c, s = math.cos(state.yaw), math.sin(state.yaw)
-        vx, vy = state.velocity
-        to_body = np.array(((c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0)))  # world velocity -> body twist
-        cov = state.covariance
-        self.writer.write_planar_odometry(
-            t, (*state.position, state.yaw), cov[_POSE_BLOCK],
-            (c * vx + s * vy, c * vy - s * vx, state.yaw_rate), to_body @ cov[_RATE_BLOCK] @ to_body.T,
-        )
-        chi_u = machine.chi_u
-        self.q[self.arm] = feedback.q
-        self.q[self.base] = chi_u
-        pin.forwardKinematics(self.model, self.data, self.q)
-        tcp = pin.updateFramePlacement(self.model, self.data, self.tcp)
-        self.writer.write_tf(t, [
-            ("world", "base_link", (chi_u[0], chi_u[1], 0.0), _yaw_quaternion(chi_u[2])),
-            ("world", "tcp_l", tcp.translation, pin.Quaternion(tcp.rotation).coeffs()),
-        ])
-
-
-_POSE_BLOCK = np.ix_((0, 1, PSI), (0, 1, PSI))  # (x, y, psi) in the estimator's state
-_RATE_BLOCK = np.ix_((2, 3, OMEGA), (2, 3, OMEGA))  # (vx, vy, omega), world frame
-
-
-def _yaw_quaternion(psi: float) -> tuple[float, float, float, float]:
-    return (0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2))
+    def cycle(self, record: CycleRecord, feedback: Feedback) -> None:
+        if self.bag is not None:
+            self.bag.cycle(record, feedback)
+        if self.count == len(self.rows):  # past the time limit (settling): room for as much again
+            self.rows = np.concatenate([self.rows, np.empty_like(self.rows)])
+        if record.phase is not self._phase:  # looked up once per state (an Enum hashes in Python)
+            self._phase, self._phase_index = record.phase, _PHASE_INDEX[record.phase]
+        _control_row(self.rows[self.count], feedback.time, record.paper_state, self._phase_index, record.can,
+                     record.contact_force, record.yd_dot, record.chi_u_dot)
+        self.count += 1
 
 
 def _log_table(rows: np.ndarray, truth: SimTruth | None, period: float) -> np.ndarray:
@@ -294,9 +271,9 @@ def _log_table(rows: np.ndarray, truth: SimTruth | None, period: float) -> np.nd
     return table
 
 
-def _unjudged(machine: PickAndPlace) -> list[dict]:
+def _unjudged(records: list[CanRecord]) -> list[dict]:
     """The cans as the controller knows them, when the simulator's truth never came back."""
-    return [{"can": record.index, "placed": None, "failure": record.failure} for record in machine.cans]
+    return [{"can": record.index, "placed": None, "failure": record.failure} for record in records]
 
 
 def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str | None = None) -> dict:
@@ -320,47 +297,31 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         robot = TruthRecorder(scenario)
         description = robot.world.robot
     try:
-        machine = PickAndPlace(scenario, description)
+        machine = PickAndPlace(scenario.strategy, knowledge_of(scenario.sim.scene), description, period)
+        tracker = EstimatorTracker(scenario.estimator, scenario.estimator_method, period, scenario.strategy.pose_smoothing)
     except BaseException:
         if link == "egm":
             robot.finish()
         raise
-    rows = np.empty((round(scenario.time_limit / period) + 2, len(CONTROL_COLUMNS)))  # one per cycle, written in place
-    count = 0
-    phases = {phase: i for i, phase in enumerate(Phase)}
-    phase = paper_state = phase_index = None
-    outcome, finished_at, feedback, bag, run_log = "time limit", None, None, None, None
+    control_log = ControlLog(round(scenario.time_limit / period) + 2, None)
+    outcome, finished_at, bag = "time limit", None, None
+
+    def until(record: CycleRecord, feedback: Feedback) -> bool:
+        nonlocal finished_at
+        if record.finished:
+            finished_at = feedback.time if finished_at is None else finished_at
+            if feedback.time - finished_at >= SETTLE_TIME:
+                return True
+        return feedback.time >= scenario.time_limit
+
     try:
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
             save_scenario(scenario, out / "scenario.yaml")
             shutil.rmtree(out / BAG, ignore_errors=True)  # a run into the same directory replaces its results
             bag = McapLogWriter(out / BAG)
-            run_log = RunLog(bag, description)
-        feedback = robot.start()
-        machine.start(feedback)
-        while feedback.time < scenario.time_limit:
-            if run_log is not None:
-                run_log.feedback(feedback)
-            command = machine.step(feedback)
-            if run_log is not None:
-                run_log.estimate(feedback, machine)
-            feedback = robot.exchange(command)
-            if count == len(rows):  # past the time limit (settling): room for as much again
-                rows = np.concatenate([rows, np.empty_like(rows)])
-            if machine.phase is not phase:  # the codes looked up once per state (an Enum hashes in Python)
-                phase = machine.phase
-                paper_state, phase_index = PAPER_STATE[phase], phases[phase]
-            _control_row(
-                rows[count], feedback.time, paper_state, phase_index, machine.current.index,
-                machine.contact_force, machine.last.yd_dot if machine.active is machine.place else _NO_VELOCITY,
-                machine.chi_u_dot,
-            )
-            count += 1
-            if machine.finished:
-                finished_at = feedback.time if finished_at is None else finished_at
-                if feedback.time - finished_at >= SETTLE_TIME:
-                    break
+            control_log.bag = RunLog(bag, description)
+        run(robot, tracker, machine, until, control_log)
         outcome = machine.outcome if machine.finished else "time limit"
     except Exception as error:  # a crash or a lost link still leaves its log and metrics behind
         if link == "egm" and isinstance(error, (ConnectionError, TimeoutError)):
@@ -389,11 +350,11 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         server = ending.server_stats or {}
         extra["egm_datagrams_lost"] = {key: server.get(key) for key in ("lost_to_controller", "lost_to_robot", "side_lost")}
         extra["watchdog_fires"] = ending.link_stats.watchdog_fires
-    table = _log_table(rows[:count], truth, period)
+    table = _log_table(control_log.rows[: control_log.count], truth, period)
     if truth is None:
-        cans = _unjudged(machine)
+        cans = _unjudged(machine.cans)
     else:
-        cans = judge_cans(truth.final, machine, machine.place.spec.robot.plate_inner_size())
+        cans = judge_cans(truth.final, machine.cans, description.plate_inner_size())
         for can in cans:
             can.update(force_metrics(table, can["can"], scenario.strategy.force_reference_z))
             record = next(r for r in machine.cans if r.index == can["can"])
@@ -406,11 +367,11 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         "cans_total": scenario.sim.scene.cans.count,
         "cans_placed": None if truth is None else sum(c["placed"] for c in cans),
         "cans": cans,
-        "sim_time_s": truth.sim_time_s if truth is not None else (feedback.time if feedback is not None else 0.0),
+        "sim_time_s": truth.sim_time_s if truth is not None else control_log.time,
         "wall_s": time.perf_counter() - wall_start,
         "camera_delay_s": None if truth is None else truth.camera_delay_s,
         "estimator_method": scenario.estimator_method,
-        "estimator_rejections": machine.estimator.stats.total_rejected() if machine.estimator else None,
+        "estimator_rejections": tracker.estimator.stats.total_rejected() if tracker.estimator else None,
         "transitions": machine.transitions,
         "mcap_messages": None if bag is None else dict(bag.counts),
         **({} if truth is None else truth.metrics),

@@ -32,8 +32,10 @@ from typing import Annotated
 import numpy as np
 import tyro
 
-from mobitasc.estimation import OOSM_METHODS, BaseEstimator
-from mobitasc.interface import Command, Measurement
+from mobitasc.estimation import OOSM_METHODS
+from mobitasc.estimation.tracker import EstimatorTracker
+from mobitasc.interface import Feedback
+from mobitasc import loop
 from mobitasc.experiments.scenario import (
     Scenario,
     ScenarioError,
@@ -42,11 +44,11 @@ from mobitasc.experiments.scenario import (
 )
 from mobitasc.sim import SimRobot
 from mobitasc.sim.paths import ShuttlePath
+from mobitasc.strategy.hold import HoldTask
 from mobitasc.task import ImpedanceConstraint, PIConstraint, TaskController
 from mobitasc.task.presets import shelf_corner_task
 
 METHODS = ("replay", "al1", "apply_as_current", "ignore_camera")
-BASE_SENSORS = ("imu", "wheel", "camera")
 
 # A pose with the TCP above the plate corner, tool pointing down (the kinematic demo's start).
 ARM_HOME_DEG = (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1)
@@ -150,62 +152,52 @@ def _controller(spec, scenario: Scenario, hold) -> TaskController:
     return controller
 
 
+class _Samples:
+    """Every ``log_every``-th cycle as a COLUMNS row: the estimate the cycle acted on, and the truth at
+    the instant it is for (the feedback's time: sampled before the world steps). A CycleLog."""
+
+    def __init__(self, world, tracker: EstimatorTracker, hold: np.ndarray, cycles: int, log_every: int):
+        self.world, self.tracker, self.hold, self.log_every = world, tracker, hold, log_every
+        self.rows = np.full((cycles // log_every + 1, len(COLUMNS)), np.nan)
+        self.cycles, self.n = 0, 0
+
+    def feedback(self, feedback: Feedback) -> None:
+        if self.cycles % self.log_every:
+            return
+        truth = self.world.truth()
+        corner = truth.plate_corner
+        row = self.rows[self.n]
+        row[_T] = feedback.time
+        row[_CRUISE] = float(self.world.path.cruising(feedback.time))
+        row[_EX : _EZ + 1] = corner[:3, :3].T @ (truth.tcp[:3, 3] - corner[:3, 3]) - self.hold
+        row[_TX : _TYAW + 1] = truth.base_pose
+        row[_TVX : _TVY + 1] = truth.base_velocity[:2]
+
+    def cycle(self, record: loop.CycleRecord, feedback: Feedback) -> None:
+        if self.cycles % self.log_every == 0:
+            if self.tracker.started:
+                row = self.rows[self.n]
+                row[_PX : _PYAW + 1] = record.chi_u
+                row[_VX : _VY + 1] = record.chi_u_dot[:2]
+            self.n += 1
+        self.cycles += 1
+
+
 def run_method(scenario: Scenario, method: str, args: EstimationArgs) -> MethodRun:
     """One episode with the given estimator method; the truth is read for the log only."""
     robot = SimRobot(dataclasses.replace(scenario.sim, record=False), seed=scenario.seed)
     world = robot.world
-    path = world.path
     controller = _controller(shelf_corner_task(world.robot), scenario, args.hold)
-    feedback = robot.start()
-    hold = np.asarray(args.hold)
     dt = robot.control_period
     cycles = round(args.duration / dt)
-    rows = np.full((cycles // args.log_every + 1, len(COLUMNS)), np.nan)
-    estimator: BaseEstimator | None = None
-    waiting: list[Measurement] = []  # base readings that arrived before the first camera frame
-    start = math.nan
-    zero = np.zeros(7)
-    chi_u, chi_u_dot = np.zeros(3), np.zeros(3)
-    n = 0
-    for k in range(cycles):
-        for measurement in feedback.measurements:
-            if measurement.sensor not in BASE_SENSORS:
-                continue
-            if estimator is not None:
-                estimator.push(measurement)
-            elif measurement.sensor == "camera":
-                # The first frame gives the initial pose (at its capture time), for every method
-                # alike: even ignore_camera needs one absolute fix to dead-reckon from.
-                estimator = BaseEstimator(scenario.estimator, method, measurement.values, measurement.t_capture)
-                start = feedback.time
-                for early in waiting:
-                    if early.t_capture >= measurement.t_capture:
-                        estimator.push(early)
-            else:
-                waiting.append(measurement)
-        if estimator is None:
-            qdot = zero  # nothing known of the base yet: keep the arm still
-        else:
-            state = estimator.estimate(feedback.time)
-            chi_u[:2], chi_u[2] = state.position, state.yaw
-            chi_u_dot[:2], chi_u_dot[2] = state.velocity, state.yaw_rate
-            qdot = controller.step(feedback.q, chi_u, chi_u_dot, None, dt).qdot
-        if k % args.log_every == 0:
-            # Truth at the instant the estimate above is for (the feedback time), for the metrics.
-            truth = world.truth()
-            corner = truth.plate_corner
-            row = rows[n]
-            row[_T] = feedback.time
-            row[_CRUISE] = float(path.cruising(feedback.time))
-            row[_EX : _EZ + 1] = corner[:3, :3].T @ (truth.tcp[:3, 3] - corner[:3, 3]) - hold
-            if estimator is not None:
-                row[_PX : _PYAW + 1] = chi_u
-                row[_VX : _VY + 1] = chi_u_dot[:2]
-            row[_TX : _TYAW + 1] = truth.base_pose
-            row[_TVX : _TVY + 1] = truth.base_velocity[:2]
-            n += 1
-        feedback = robot.exchange(Command(qdot=qdot))
+    # The estimate at every cycle, unsmoothed; the first camera frame gives the initial pose (at its
+    # capture time) for every method alike: even ignore_camera needs one absolute fix to dead-reckon
+    # from. The readings captured after that frame but arrived before it are fused too.
+    tracker = EstimatorTracker(scenario.estimator, method, dt, pose_smoothing=0.0, period=0.0, catch_up=True)
+    samples = _Samples(world, tracker, np.asarray(args.hold), cycles, args.log_every)
+    loop.run(robot, tracker, HoldTask(controller), lambda record, feedback: samples.cycles == cycles, samples)
     robot.stop()
+    estimator = tracker.estimator
     if estimator is None:
         raise RuntimeError(f"{method}: no camera frame arrived in {args.duration} s; the estimator never started")
     stats = {
@@ -213,7 +205,7 @@ def run_method(scenario: Scenario, method: str, args: EstimationArgs) -> MethodR
         "rejected": {key: value for key, value in estimator.stats.rejected.items() if value},
         "out_of_sequence": estimator.stats.out_of_sequence,
     }
-    return MethodRun(method, rows[:n], stats, world.camera.delay, start)
+    return MethodRun(method, samples.rows[: samples.n], stats, world.camera.delay, tracker.started_at)
 
 
 def _rms(values: np.ndarray) -> float:
