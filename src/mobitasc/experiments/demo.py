@@ -1,8 +1,9 @@
 """The kinematic demo: the base drives a varying-velocity path and the arm holds its TCP above
 the plate corner, on a kinematic model of the robot (joint velocities integrated exactly).
 
-This is the main job until the simulated pick-and-place lands. It shows the iTaSC cycle with the
-base pose as uncertainty coordinate and the feed-forward B chi_u_dot, and writes DIR with
+It shows the iTaSC cycle with the base pose as uncertainty coordinate and the feed-forward
+B chi_u_dot, through the one control loop (:mod:`mobitasc.loop`: a kinematic robot, the base
+known exactly from its path, a strategy that holds one task), and writes DIR with
 ``metrics.json``, ``log.csv`` and ``tracking.png``.
 """
 
@@ -20,7 +21,10 @@ import time
 import numpy as np
 import tyro
 
+from mobitasc import loop
+from mobitasc.interface import Command, Feedback, RobotInterface
 from mobitasc.robots import load_arrangement
+from mobitasc.strategy.hold import HoldTask
 from mobitasc.task import ImpedanceConstraint, PIConstraint, TaskController
 from mobitasc.task.presets import shelf_corner_task
 
@@ -67,6 +71,56 @@ def figure_eight(t: float, phase: float, speed_scale: float) -> tuple[np.ndarray
     return pose, rate
 
 
+class KinematicRobot(RobotInterface):
+    """The arm as a kinematic model: each command's joint velocities integrated exactly over the period."""
+
+    def __init__(self, q: np.ndarray, control_period: float):
+        self.q, self.control_period, self.cycles = q, control_period, 0
+
+    def start(self) -> Feedback:
+        return Feedback(time=0.0, q=self.q, measurements=[])
+
+    def exchange(self, command: Command) -> Feedback:
+        self.q += command.qdot * self.control_period
+        self.cycles += 1
+        return Feedback(time=self.cycles * self.control_period, q=self.q, measurements=[])
+
+    def stop(self) -> None:
+        pass
+
+
+class KnownPath:
+    """The base tracker of the demo: the base pose and rate known exactly, from the figure-eight."""
+
+    started, refreshed, state = True, False, None
+
+    def __init__(self, phase: float, speed_scale: float):
+        self.phase, self.speed_scale = phase, speed_scale
+        self.chi_u = self.estimate = np.zeros(3)
+        self.chi_u_dot = np.zeros(3)
+
+    def update(self, feedback: Feedback) -> None:
+        self.chi_u[:], self.chi_u_dot[:] = figure_eight(feedback.time, self.phase, self.speed_scale)
+
+
+class _TrackingLog:
+    """One row per cycle (t, base pose and rate, TCP error in f1), written to the CSV as it runs."""
+
+    def __init__(self, steps: int, controller: TaskController, reference: np.ndarray, writer):
+        self.rows, self.count = np.zeros((steps, 9)), 0
+        self.controller, self.reference, self.writer = controller, reference, writer
+
+    def feedback(self, feedback: Feedback) -> None:
+        pass
+
+    def cycle(self, record: loop.CycleRecord, feedback: Feedback) -> None:
+        row = self.rows[self.count]
+        row[0], row[1:4], row[4:6] = record.time, record.chi_u, record.chi_u_dot[:2]
+        row[6:9] = self.controller.chain.chi_f[:3] - self.reference[:3]
+        self.writer.writerow([f"{v:.6g}" for v in row])  # written as it runs: nothing lost on failure
+        self.count += 1
+
+
 def run(config: DemoConfig) -> dict:
     rng = np.random.default_rng(config.seed)
     phase, speed_scale = rng.uniform(0, 2 * math.pi), rng.uniform(0.8, 1.2)
@@ -81,22 +135,16 @@ def run(config: DemoConfig) -> dict:
             controller.constraints.set(name, PIConstraint(kp=10.0, ki=1.0, reference=value))
     out = config.out or pathlib.Path("runs") / f"demo-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     out.mkdir(parents=True, exist_ok=True)
-    q = ARM_HOME.copy()
     steps = int(round(config.duration / config.dt))
-    rows = np.zeros((steps, 9))
     start = time.perf_counter()
     with open(out / "log.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["t", "base_x", "base_y", "base_yaw", "base_vx", "base_vy", "err_x", "err_y", "err_z"])
-        for k in range(steps):
-            t = k * config.dt
-            chi_u, chi_u_dot = figure_eight(t, phase, speed_scale)
-            result = controller.step(q, chi_u, chi_u_dot, None, config.dt)
-            q += result.qdot * config.dt
-            rows[k, 0], rows[k, 1:4], rows[k, 4:6] = t, chi_u, chi_u_dot[:2]
-            rows[k, 6:9] = controller.chain.chi_f[:3] - reference[:3]
-            writer.writerow([f"{v:.6g}" for v in rows[k]])  # written as it runs: nothing lost on failure
+        tracking = _TrackingLog(steps, controller, reference, writer)
+        loop.run(KinematicRobot(ARM_HOME.copy(), config.dt), KnownPath(phase, speed_scale), HoldTask(controller),
+                 lambda record, feedback: tracking.count == steps, tracking)
     wall = time.perf_counter() - start
+    rows = tracking.rows
     settled = rows[rows[:, 0] >= config.settle_time]
     error = np.linalg.norm(settled[:, 6:9], axis=1)
     metrics = {
