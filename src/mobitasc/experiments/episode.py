@@ -24,7 +24,6 @@ import datetime
 import functools
 import json
 import logging
-import math
 import pathlib
 import shutil
 import sys
@@ -42,6 +41,7 @@ from mobitasc.io.logs.bag import McapLogWriter
 from mobitasc.io.logs.run_log import RunLog
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
+from mobitasc.experiments.metrics import force_metrics, judge_cans
 from mobitasc.experiments.scenario import Scenario, ScenarioError, load_scenario, save_scenario
 from mobitasc.strategy.knowledge import WorldKnowledge
 from mobitasc.strategy.pick_place import CanRecord, Phase, PickAndPlace
@@ -70,8 +70,6 @@ FEEDBACK_WATCHDOG_CYCLES = 3.25
 # s simulated after the last state, before the cans are judged: the last can was released and
 # the cup retracted from it (lift_time) before that state began.
 SETTLE_TIME = 0.5
-TOUCH_TOLERANCE = 0.002  # m: a can touches a wall or its neighbour within this gap
-UPRIGHT_TOLERANCE = math.radians(5.0)
 _PHASE_INDEX = {phase: i for i, phase in enumerate(Phase)}  # the log's phase column
 
 
@@ -85,10 +83,6 @@ def _control_row(row, t, paper_state, phase, can, contact_force, yd_dot, chi_u_d
     row[10], row[11] = chi_u_dot[0], chi_u_dot[1]
 
 
-def _in_frame(pose: np.ndarray, point: np.ndarray) -> np.ndarray:
-    return pose[:3, :3].T @ (point - pose[:3, 3])
-
-
 def knowledge_of(scene) -> WorldKnowledge:
     """What the controller is told of the stand and the cans: the scene's settings, not its draws."""
     cans, stand = scene.cans, scene.stand
@@ -96,53 +90,6 @@ def knowledge_of(scene) -> WorldKnowledge:
         stand_center=tuple(stand.center), stand_top=stand.top, can_count=cans.count, can_spacing=cans.spacing,
         can_radius_range=tuple(cans.radius_range), can_height_range=tuple(cans.height_range),
     )
-
-
-def judge_cans(truth, records: list[CanRecord], plate_inner: float) -> list[dict]:
-    """Per can: placed (upright, inside, touching the wall or the previous can), error to the ideal place."""
-    corner = truth.plate_corner
-    results, ideal_y = [], 0.0
-    for order, record in enumerate(records):
-        k = record.index
-        radius, height = truth.can_radii[k], truth.can_heights[k]
-        centre = _in_frame(corner, truth.can_positions[k])
-        w, x, y, z = truth.can_quaternions[k]
-        axis_z = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-        tilt = math.acos(min(1.0, max(-1.0, float(corner[:3, 2] @ axis_z))))
-        on_plate = abs(centre[2] - height / 2) < 0.005
-        inside = (radius - TOUCH_TOLERANCE <= centre[0] <= plate_inner - radius + TOUCH_TOLERANCE
-                  and radius - TOUCH_TOLERANCE <= centre[1] <= plate_inner - radius + TOUCH_TOLERANCE)
-        touches_x_wall = centre[0] - radius < TOUCH_TOLERANCE
-        if order == 0:
-            touches_y = centre[1] - radius < TOUCH_TOLERANCE
-            ideal_y = radius
-        else:
-            previous = records[order - 1].index
-            gap = np.linalg.norm(centre[:2] - _in_frame(corner, truth.can_positions[previous])[:2]) - radius - truth.can_radii[previous]
-            touches_y = gap < TOUCH_TOLERANCE
-            ideal_y += truth.can_radii[previous] + radius
-        released = record.release_time is not None and truth.held_can != k
-        placed = bool(released and on_plate and inside and tilt < UPRIGHT_TOLERANCE and touches_x_wall and touches_y)
-        results.append({
-            "can": k, "placed": placed, "radius_m": float(radius), "height_m": float(height),
-            "placement_error_mm": float(1000 * np.linalg.norm(centre[:2] - [radius, ideal_y])),
-            "tilt_deg": math.degrees(tilt), "failure": record.failure,
-        })
-    return results
-
-
-def force_metrics(rows: np.ndarray, can: int, reference_z: float) -> dict:
-    """z force RMS error during force control and the peak contact force (truth, tared at contact start)."""
-    can_at, state_at = LOG_COLUMNS.index("can"), LOG_COLUMNS.index("paper_state")
-    true_force = [LOG_COLUMNS.index(name) for name in ("true_fx", "true_fy", "true_fz")]
-    mine = rows[rows[:, can_at] == can]
-    contact = mine[(mine[:, state_at] >= 3) & (mine[:, state_at] <= 5)]
-    if not len(contact):
-        return {"force_rms_error_n": None, "peak_force_n": None}
-    forces = contact[:, true_force] - contact[0, true_force]
-    controlled = forces[contact[:, state_at] >= 4]
-    rms = float(np.sqrt(np.mean((controlled[:, 2] - reference_z) ** 2))) if len(controlled) else None
-    return {"force_rms_error_n": rms, "peak_force_n": float(np.linalg.norm(forces, axis=1).max())}
 
 
 def default_link(scenario: Scenario) -> str:
@@ -356,7 +303,7 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
     else:
         cans = judge_cans(truth.final, machine.cans, description.plate_inner_size())
         for can in cans:
-            can.update(force_metrics(table, can["can"], scenario.strategy.force_reference_z))
+            can.update(force_metrics(table, LOG_COLUMNS, can["can"], scenario.strategy.force_reference_z))
             record = next(r for r in machine.cans if r.index == can["can"])
             can["duration_s"] = None if record.release_time is None else record.release_time - record.start_time
     metrics = {
