@@ -26,12 +26,18 @@ from mobitasc.jit import choose, compiled
 
 # The sensing state: (name, shape) in buffer order. The offsets below are counted from it.
 LAYOUT = (("last", (3, 3)), ("force", (3,)), ("tare", (3,)), ("contact_force", (3,)), ("force_on_f2", (6,)))
-OFFSETS = {}
-_offset = 0
-for _name, _shape in LAYOUT:
-    OFFSETS[_name] = _offset
-    _offset += math.prod(_shape)
-STATE_SIZE = _offset
+
+
+def _offsets(layout) -> tuple[dict[str, int], int]:
+    """Where each field starts in the buffer, and the buffer's size."""
+    offsets, at = {}, 0
+    for name, shape in layout:
+        offsets[name] = at
+        at += math.prod(shape)
+    return offsets, at
+
+
+OFFSETS, STATE_SIZE = _offsets(LAYOUT)
 _LAST, _FORCE, _TARE, _CONTACT, _ON_F2 = (OFFSETS[name] for name, _ in LAYOUT)
 
 
