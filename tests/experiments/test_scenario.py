@@ -1,4 +1,5 @@
 import pytest
+import yaml
 
 from mobitasc.experiments.scenario import ScenarioError, load_scenario, save_scenario
 
@@ -34,3 +35,22 @@ def test_bad_values_name_the_key(override, message):
     with pytest.raises(ScenarioError) as error:
         load_scenario(overrides=[override])
     assert message in str(error.value)
+
+
+def test_print_config_lists_every_key_with_its_value_and_range(capsys):
+    from mobitasc.experiments.episode import main
+    from mobitasc.experiments.scenario import to_dict
+
+    assert main(["--print-config", "--set", "cans.count=2", "--seed", "5"]) == 0
+    printed = yaml.safe_load(capsys.readouterr().out)  # the notes are YAML comments
+    scenario = load_scenario(overrides=["cans.count=2"], seed=5)
+
+    def flat(tree, prefix=""):
+        for key, value in tree.items():
+            if isinstance(value, dict):
+                yield from flat(value, f"{prefix}{key}.")
+            else:
+                yield f"{prefix}{key}", value
+
+    assert printed == dict(flat(to_dict(scenario)))
+    assert printed["sim.scene.cans.count"] == 2 and printed["seed"] == 5

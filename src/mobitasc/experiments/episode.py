@@ -42,7 +42,7 @@ from mobitasc.io.logs.run_log import RunLog
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
 from mobitasc.experiments.metrics import force_metrics, judge_cans
-from mobitasc.experiments.scenario import Scenario, ScenarioError, load_scenario, save_scenario
+from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
 from mobitasc.strategy.knowledge import WorldKnowledge
 from mobitasc.strategy.pick_place import CanRecord, Phase, PickAndPlace
 from mobitasc.sim import SimRobot
@@ -357,6 +357,8 @@ class RunArguments:
     link: typing.Literal["inproc", "egm"] | None = None
     """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP);
     default egm when a link fault (faults.egm_*) is enabled, else inproc."""
+    print_config: bool = False
+    """Print the resolved scenario (every key, its value, range and meaning) and exit."""
 
 
 def print_summary(metrics: dict) -> None:
@@ -381,6 +383,9 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as error:
         print(f"mobitasc run: {error}", file=sys.stderr)
         return 2
+    if arguments.print_config:
+        print(format_scenario(scenario), end="")
+        return 0
     out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
     metrics = run_episode(scenario, out, link=link)
     print_summary(metrics)
