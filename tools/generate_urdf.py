@@ -1,6 +1,6 @@
 """Write the robot part URDFs shipped in ``src/mobitasc/robots/urdf`` from their numbers.
 
-The arm numbers are the public YuMi (IRB 14000) left arm, as tabled in shared/notes/robot.md.
+The arm numbers are the public YuMi (IRB 14000) left arm, as tabled in the public YuMi URDFs (BSD) and docs/method.md.
 Links are meshless: a cylinder from each joint origin to the next, which is enough for contact
 and for the elbow-clearance task. Run ``python tools/generate_urdf.py`` after changing a number;
 ``tests/test_robots.py`` checks the shipped files still match this script.

@@ -131,7 +131,7 @@ def test_al1_equals_replay_at_one_step_lag():
 
 
 def test_al1_is_the_notes_formulas():
-    """Al1.update against a literal transcription of oosm.md 2.2/2.3 (explicit inverses, P_vv, P_xv,
+    """Al1.update against a literal transcription of docs/method.md section 3 (explicit inverses, P_vv, P_xv,
     F(tau, k) = F(k, tau)^-1), on real history nodes 30 steps apart (tau inside an interval or on a node)."""
     log = simulate(CONFIG, 2.0, np.random.default_rng(7), camera_delay_steps=300)
     estimator = BaseEstimator(CONFIG, "replay")
@@ -173,7 +173,7 @@ def test_al1_is_the_notes_formulas():
 
 
 class ZeroYawModel(FrozenYawModel):
-    """Linear and block diagonal: each axis (p, v, a, b_a) is the 1-axis toy of oosm.md 2.6 (accelerometer
+    """Linear and block diagonal: each axis (p, v, a, b_a) is the one-axis linear analogue of docs/method.md section 3 (accelerometer
     a + b_a at 100 Hz, wheel v at 20 Hz, camera p at 3 Hz) and (psi, omega, b_omega) a separate block."""
 
     YAW = 0.0
@@ -235,7 +235,7 @@ START_UP = 1.5  # s: the first four frames, while the prior's large initial sigm
 
 
 def test_al1_on_the_one_axis_toy_stays_within_0p2_sigma_at_thirty_steps():
-    """The issue's bound, on the model it was measured on (oosm.md 2.6: 0.2 sigma, 7e-2 in P).
+    """The issue's bound, on the model it was measured on (docs/method.md section 3: 0.2 sigma, 7e-2 in P).
 
     Our Al1 run on ZeroYawModel is that toy, twice over (x and y), block for block. After the start-up
     95% of frames lie within 0.2 sigma of replay (median 0.07, max 0.30); during the start-up frames

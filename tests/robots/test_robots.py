@@ -9,7 +9,7 @@ from mobitasc.robots import ARM_JOINTS, BASE_JOINTS, arrangement_urdf, load_arra
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
-# Standard DH of the YuMi left arm from shared/notes/sim.md: (theta0 deg, d m, a m, alpha deg) per joint.
+# Standard DH of the YuMi left arm from docs/method.md (section 4): (theta0 deg, d m, a m, alpha deg) per joint.
 DH = [(0, 0.100, 0.030, 90), (-180, 0, 0.030, 90), (0, 0.25156, 0.04188, -90), (-90, 0, 0.0405, -90),
       (180, 0.265, 0.027, -90), (180, 0, 0.027, -90), (0, 0.029, 0, 0)]
 

@@ -9,7 +9,7 @@ measurements themselves. A late measurement either
 * is fused into the newest posterior by Bar-Shalom, Chen and Mallick's (2004) Al1 retrodiction
   (``al1``: constant cost; exact for a one-step lag on a linear model, approximate beyond).
 
-Al1 in the form used here (../shared/notes/oosm.md, 2.3), with s the node at or before the capture
+Al1 in the form used here (docs/method.md, section 3), with s the node at or before the capture
 time tau, k the newest node, P- = F(t_k - t_s) P_s F' + Q(t_k - t_s), x- = F x_s and Q = Q(t_k - tau):
 every update in (t_s, t_k] is replaced by one equivalent measurement of x_k, and with
 M = P-^-1 Q, N = I - M (one Cholesky solve) Algorithm A reads

@@ -5,7 +5,7 @@ periods (the external-control link), limits its change (acceleration limit) and 
 (velocity limit), and integrates it into a position setpoint that stays inside the joint limits
 (less a margin). The MuJoCo position actuators (kp, kv) track that setpoint; since their kv damps
 the absolute joint velocity, the velocity is fed forward: ctrl = setpoint + (kv / kp) qdot, which
-removes the kv/kp * qdot lag of a plain position servo (shared/notes/sim.md).
+removes the kv/kp * qdot lag of a plain position servo (docs/method.md, section 4).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ import numpy as np
 
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
 
-HOME = np.deg2rad([0.0, -130.0, 30.0, 0.0, 40.0, 0.0, 135.0])  # robot.md's home pose, chain order
+HOME = np.deg2rad([0.0, -130.0, 30.0, 0.0, 40.0, 0.0, 135.0])  # the YuMi home pose, chain order
 
 
 class KinematicArm(RobotInterface):
