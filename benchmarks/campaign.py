@@ -28,8 +28,13 @@ from mobitasc.experiments.scenario import load_scenario
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=8, help="episodes per configuration")
-    parser.add_argument("--set", dest="overrides", action="append", default=None,
-                        help="scenario override key.path=value (default: cans.count=1)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=None,
+        help="scenario override key.path=value (default: cans.count=1)",
+    )
     parser.add_argument("--episode", default=DEFAULT_EPISODE, help="episode function module:function")
     parser.add_argument("--seed", type=int, default=0, help="root seed of the campaign")
     args = parser.parse_args()
@@ -43,12 +48,21 @@ def main() -> int:
     result: dict = {"local_1_epm": None, "local_2_epm": None, "ray_epm": None, "episodes": args.episodes}
     with tempfile.TemporaryDirectory(prefix="campaign-bench-") as folder:
         for key, backend, workers in configurations:
-            summary = run_campaign(scenario, args.episodes, pathlib.Path(folder) / key, episode=episode,
-                                   backend=backend, workers=workers, progress=False)
+            summary = run_campaign(
+                scenario,
+                args.episodes,
+                pathlib.Path(folder) / key,
+                episode=episode,
+                backend=backend,
+                workers=workers,
+                progress=False,
+            )
             result[key] = summary["episodes_per_minute"]
-            print(f"{backend} x{workers}: {summary['episodes_per_minute']:.1f} episodes/min "
-                  f"({args.episodes} in {summary['wall_s']:.1f} s, success {summary['successes']}/{args.episodes}, "
-                  f"median episode {summary['episode_wall_s']['p50']:.2f} s)")
+            print(
+                f"{backend} x{workers}: {summary['episodes_per_minute']:.1f} episodes/min "
+                f"({args.episodes} in {summary['wall_s']:.1f} s, success {summary['successes']}/{args.episodes}, "
+                f"median episode {summary['episode_wall_s']['p50']:.2f} s)"
+            )
     print(json.dumps(result))
     return 0
 

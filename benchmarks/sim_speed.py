@@ -40,9 +40,7 @@ from mobitasc.task import ImpedanceConstraint, PIConstraint, TaskController
 from mobitasc.task.presets import shelf_corner_task
 
 # A pose with the TCP above the plate corner, pointing down (the kinematic demo's start pose).
-ARM_HOME = tuple(
-    math.radians(a) for a in (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1)
-)
+ARM_HOME = tuple(math.radians(a) for a in (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1))
 HOLD = (0.10, 0.10, 0.15, 0.0, 0.0, math.pi)  # TCP in f1: position m, ZYX angles rad
 ESTIMATOR_PERIOD = 0.01
 BASE_SENSORS = ("imu", "wheel", "camera")
@@ -68,22 +66,16 @@ class ClosedLoop:
         self.controller = TaskController(spec)
         for name, value in zip(spec.outputs, HOLD):
             if name in ("x", "y", "z"):
-                self.controller.constraints.set(
-                    name, ImpedanceConstraint(M=1.0, D=20.0, K=100.0, reference=value)
-                )
+                self.controller.constraints.set(name, ImpedanceConstraint(M=1.0, D=20.0, K=100.0, reference=value))
             else:
-                self.controller.constraints.set(
-                    name, PIConstraint(kp=10.0, ki=1.0, reference=value)
-                )
+                self.controller.constraints.set(name, PIConstraint(kp=10.0, ki=1.0, reference=value))
 
     def run(self, seconds: float) -> tuple[float, np.ndarray]:
         robot, controller = self.robot, self.controller
         feedback = robot.start()
         world = robot.world
         # The base starts where the camera sees it; the estimator knows that pose.
-        estimator = BaseEstimator(
-            initial_pose=world.truth().base_pose, initial_time=0.0
-        )
+        estimator = BaseEstimator(initial_pose=world.truth().base_pose, initial_time=0.0)
         chi_u, chi_u_dot = world.truth().base_pose.copy(), np.zeros(3)
         next_estimate = 0.0
         errors = []
@@ -98,29 +90,21 @@ class ClosedLoop:
                 chi_u[:2], chi_u[2] = state.position, state.yaw
                 chi_u_dot[:2], chi_u_dot[2] = state.velocity, state.yaw_rate
                 next_estimate += ESTIMATOR_PERIOD
-            result = controller.step(
-                feedback.q, chi_u, chi_u_dot, None, robot.control_period
-            )
+            result = controller.step(feedback.q, chi_u, chi_u_dot, None, robot.control_period)
             feedback = robot.exchange(Command(qdot=result.qdot))
             if k % 25 == 0:
                 # The TCP in f1 from the true poses (what the controller holds), at 10 Hz.
                 truth = world.truth()
                 corner = truth.plate_corner
-                errors.append(
-                    corner[:3, :3].T @ (truth.tcp[:3, 3] - corner[:3, 3]) - HOLD[:3]
-                )
+                errors.append(corner[:3, :3].T @ (truth.tcp[:3, 3] - corner[:3, 3]) - HOLD[:3])
         wall = time.perf_counter() - start
         return seconds / wall, np.array(errors)
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--seconds", type=float, default=10.0, help="simulated seconds per run"
-    )
-    parser.add_argument(
-        "--runs", type=int, default=3, help="runs of each; the median is reported"
-    )
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
+    parser.add_argument("--runs", type=int, default=3, help="runs of each; the median is reported")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 

@@ -23,17 +23,26 @@ robot = SimRobot(scenario.sim, seed=1)
 
 controller = TaskController(shelf_corner_task(robot.world.robot), solver="qp")
 for name, reference in zip(controller.spec.outputs, HOLD):
-    law = ImpedanceConstraint(M=1.0, D=60.0, K=900.0, reference=reference) if name in "xyz" else PIConstraint(kp=8.0, ki=2.0, reference=reference)
+    law = (
+        ImpedanceConstraint(M=1.0, D=60.0, K=900.0, reference=reference)
+        if name in "xyz"
+        else PIConstraint(kp=8.0, ki=2.0, reference=reference)
+    )
     controller.constraints.set(name, law)
 tracker = EstimatorTracker(scenario.estimator, "replay", robot.control_period, pose_smoothing=0.3)
 
 errors = []
+
+
 def until(record, feedback):  # the truth, for this printout only: the controller never sees it
     truth = robot.world.truth()
     tcp_in_f1 = truth.plate_corner[:3, :3].T @ (truth.tcp[:3, 3] - truth.plate_corner[:3, 3])
     errors.append(np.linalg.norm(tcp_in_f1 - HOLD[:3]))
     return feedback.time >= 8.0
 
+
 loop.run(robot, tracker, HoldTask(controller), until)
 robot.stop()
-print(f"TCP error over the last 4 s while the base shuttles: median {1000 * np.median(errors[-1000:]):.1f} mm, max {1000 * max(errors[-1000:]):.1f} mm")
+print(
+    f"TCP error over the last 4 s while the base shuttles: median {1000 * np.median(errors[-1000:]):.1f} mm, max {1000 * max(errors[-1000:]):.1f} mm"
+)

@@ -17,9 +17,15 @@ from mobitasc.robots import ARM_JOINTS, BASE_JOINTS, load_arrangement
 from mobitasc.task import ForceConstraint, ImpedanceConstraint, PIConstraint, TaskController, TaskSpec
 
 robot = load_arrangement("arm_fixed")  # or load_urdf("my_robot.urdf")
-spec = TaskSpec(robot, o1="plate", f1="plate_corner", o2="link_7_l", f2="tcp_l",
-                controlled_joints=ARM_JOINTS,  # q: what the solver commands
-                uncertain_joints=BASE_JOINTS)  # chi_u: the base pose, from the estimator
+spec = TaskSpec(
+    robot,
+    o1="plate",
+    f1="plate_corner",
+    o2="link_7_l",
+    f2="tcp_l",
+    controlled_joints=ARM_JOINTS,  # q: what the solver commands
+    uncertain_joints=BASE_JOINTS,
+)  # chi_u: the base pose, from the estimator
 controller = TaskController(spec)  # solver="qp" adds joint limits
 for name, ref in zip("xyz", (0.10, 0.10, 0.15)):
     controller.constraints.set(name, ImpedanceConstraint(M=1.0, D=20.0, K=100.0, reference=ref))

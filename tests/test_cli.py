@@ -27,5 +27,7 @@ def test_unknown_command_and_bad_value_are_reported(capsys):
 
 
 def test_console_script_help():
-    result = subprocess.run([sys.executable, "-m", "mobitasc.cli", "--help"], capture_output=True, text=True, check=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "mobitasc.cli", "--help"], capture_output=True, text=True, check=True
+    )
     assert "run" in result.stdout

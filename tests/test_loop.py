@@ -47,19 +47,29 @@ class _Scripted:
     def conclude(self, feedback, result):
         self.concluded.append(result)
         self.k += 1
-        return Status(f"step {self.k}", self.k, -1, np.full(3, float(self.k)), self.k % 2 == 0, self.k == len(self.decisions), "ok")
+        return Status(
+            f"step {self.k}",
+            self.k,
+            -1,
+            np.full(3, float(self.k)),
+            self.k % 2 == 0,
+            self.k == len(self.decisions),
+            "ok",
+        )
 
 
 def test_a_cycle_hands_the_controller_the_base_only_when_the_task_uses_it():
     controller, base = _Controller(), _Base()
     force = np.ones(6)
-    strategy = _Scripted([Decision(controller, uses_base=True, force=force), Decision(controller), Decision(None, qdot=np.full(7, 0.5))])
+    strategy = _Scripted(
+        [Decision(controller, uses_base=True, force=force), Decision(controller), Decision(None, qdot=np.full(7, 0.5))]
+    )
     q = np.linspace(0.0, 1.0, 7)
     records = []
     for k in range(3):
         command, record = cycle(Feedback(time=0.004 * k, q=q, measurements=[]), base, strategy, 0.004)
         records.append((command, record))
-    (q1, chi_u, chi_u_dot, f1, dt), (_, no_base, no_rate, no_force, _) = controller.calls
+    (_, chi_u, chi_u_dot, f1, dt), (_, no_base, no_rate, no_force, _) = controller.calls
     assert chi_u is base.chi_u and chi_u_dot is base.chi_u_dot and f1 is force and dt == 0.004
     assert no_base is None and no_rate is None and no_force is None
     assert len(controller.calls) == 2 and strategy.concluded[2] is None  # a joint-space command: no task solved
@@ -100,7 +110,9 @@ class _Recording:
         active, previous = self.deciding
         solved = machine.last is not previous  # a joint-space move solves no task
         assert solved == (self.decided_phase not in JOINT_MOVES)
-        np.testing.assert_array_equal(record.yd_dot, machine.last.yd_dot if solved and active is machine.place else np.zeros(6))
+        np.testing.assert_array_equal(
+            record.yd_dot, machine.last.yd_dot if solved and active is machine.place else np.zeros(6)
+        )
         self.records.append(record)
 
 
@@ -126,5 +138,7 @@ def test_the_record_is_what_the_strategy_did(monkeypatch):
     assert any(r.estimate_state is not None for r in log.records)
     # What went to the robot: the strategy's gripper, the solved task's qdot where a task ran.
     for command, record in zip(commands, log.records):
-        assert command.gripper_on == (record.phase in (Phase.PICK_DESCEND, Phase.PICK_LIFT, Phase.TRANSPORT, Phase.APPROACH, Phase.CONTACT_Z))
+        assert command.gripper_on == (
+            record.phase in (Phase.PICK_DESCEND, Phase.PICK_LIFT, Phase.TRANSPORT, Phase.APPROACH, Phase.CONTACT_Z)
+        )
     np.testing.assert_array_equal(commands[-1].qdot, machine.last.qdot)

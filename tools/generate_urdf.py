@@ -148,7 +148,9 @@ def base_urdf() -> str:
         if child != "base_link":
             parts.append(f'<link name="{child}">{inertial(0.01, (0, 0, 0), (0.01, 0.01, 0.01))}</link>')
     center = (0.0, 0.0, BASE_BOTTOM + lz / 2)
-    parts.append(f'<link name="base_link">{inertial(BASE_MASS, center, BASE_SIZE)}{box_element(BASE_SIZE, center)}</link>')
+    parts.append(
+        f'<link name="base_link">{inertial(BASE_MASS, center, BASE_SIZE)}{box_element(BASE_SIZE, center)}</link>'
+    )
     # Where the shelf or the arm is bolted on, the IMU (aligned with the base) and the roof-camera marker.
     for name, xyz in (("base_top", (0, 0, top)), ("imu_link", (0.0, 0.0, top - 0.05)), ("marker", (0, 0, top))):
         parts.append(f'<link name="{name}"/>')

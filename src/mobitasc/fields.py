@@ -51,8 +51,17 @@ class Range:
         return above and below
 
 
-def bounded(default, low: float = -math.inf, high: float = math.inf, unit: str = "", doc: str = "", *,
-            low_open: bool = False, high_open: bool = False, integer: bool = False):
+def bounded(
+    default,
+    low: float = -math.inf,
+    high: float = math.inf,
+    unit: str = "",
+    doc: str = "",
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    integer: bool = False,
+):
     """A dataclass field holding a number (or a tuple of numbers, each checked) within a range."""
     metadata = {"range": Range(low, high, unit, low_open, high_open, integer), "doc": doc}
     if isinstance(default, (list, dict, set)):

@@ -15,7 +15,8 @@ Nothing outside the strategy reads its insides: the record is what the log and t
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, Protocol
+from collections.abc import Callable
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -103,16 +104,29 @@ def cycle(feedback: Feedback, base: BaseTracker, strategy: Strategy, dt: float) 
     status = strategy.conclude(feedback, result)
     command = Command(qdot=decision.qdot if result is None else result.qdot, gripper_on=status.gripper_on)
     record = CycleRecord(
-        feedback.time, status.phase, status.paper_state, status.can, status.contact_force.copy(),
+        feedback.time,
+        status.phase,
+        status.paper_state,
+        status.can,
+        status.contact_force.copy(),
         result.yd_dot.copy() if result is not None and decision.uses_base else _NO_RATES,
-        base.chi_u.copy(), base.chi_u_dot.copy(), base.estimate.copy(), base.state if base.refreshed else None,
-        status.finished, status.outcome,
+        base.chi_u.copy(),
+        base.chi_u_dot.copy(),
+        base.estimate.copy(),
+        base.state if base.refreshed else None,
+        status.finished,
+        status.outcome,
     )
     return command, record
 
 
-def run(robot: RobotInterface, base: BaseTracker, strategy: Strategy, until: Callable[[CycleRecord, Feedback], bool],
-        log: CycleLog | None = None) -> Feedback:
+def run(
+    robot: RobotInterface,
+    base: BaseTracker,
+    strategy: Strategy,
+    until: Callable[[CycleRecord, Feedback], bool],
+    log: CycleLog | None = None,
+) -> Feedback:
     """Start the robot and the strategy, then cycle until ``until(record, feedback)`` holds (checked
     after each exchange); the last feedback. The robot is left running: stopping it is the caller's."""
     feedback = robot.start()

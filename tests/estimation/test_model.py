@@ -110,9 +110,13 @@ def test_config_defaults_and_errors(tmp_path):
     assert EstimatorConfig().history_s == 1.5
     with pytest.raises(ConfigError, match="unknown estimator config key 'q_jerk'"):
         EstimatorConfig.from_dict({"q_jerk": 1.0})
-    with pytest.raises(ConfigError, match=r"^estimator.sigma_accel: -1.0 is not allowed; expected a number in \(0, inf\) m/s\^2$"):
+    with pytest.raises(
+        ConfigError, match=r"^estimator.sigma_accel: -1.0 is not allowed; expected a number in \(0, inf\) m/s\^2$"
+    ):
         EstimatorConfig(sigma_accel=-1.0)
-    with pytest.raises(ConfigError, match=r"^estimator.gate_probability: 1.5 is not allowed; expected a number in \(0, 1\]$"):
+    with pytest.raises(
+        ConfigError, match=r"^estimator.gate_probability: 1.5 is not allowed; expected a number in \(0, 1\]$"
+    ):
         EstimatorConfig(gate_probability=1.5)
     with pytest.raises(ConfigError, match=r"estimator.q_a: 'big' is not allowed; expected a number in \(0, inf\)"):
         EstimatorConfig.from_dict({"q_a": "big"})
@@ -128,7 +132,9 @@ def test_config_defaults_and_errors(tmp_path):
     assert (loaded.q_a, loaded.sigma_camera_p, loaded.q_omega) == (0.2, 0.01, EstimatorConfig().q_omega)
     bad = tmp_path / "bad.yaml"
     bad.write_text("sigma_gyro: 0\n")
-    with pytest.raises(ConfigError, match=r"bad.yaml: estimator.sigma_gyro: 0 is not allowed; expected a number in \(0, inf\)"):
+    with pytest.raises(
+        ConfigError, match=r"bad.yaml: estimator.sigma_gyro: 0 is not allowed; expected a number in \(0, inf\)"
+    ):
         EstimatorConfig.from_yaml(bad)
     listing = tmp_path / "list.yaml"
     listing.write_text("- 1\n- 2\n")

@@ -36,13 +36,15 @@ def sim_episode(scenario) -> dict:
     cans = []
     for radius, height in zip(truth.can_radii, truth.can_heights):
         placed = bool(radius < PLACE_RADIUS)
-        cans.append({
-            "placed": placed,
-            "placement_error_mm": travel_mm + 1000 * (PLACE_RADIUS - radius) if placed else None,
-            "force_rms_error_n": force_rms * height / 0.1,
-            "peak_force_n": float(np.max(np.abs(forces))),
-            "duration_s": truth.camera_delay + 10 * height,
-        })
+        cans.append(
+            {
+                "placed": placed,
+                "placement_error_mm": travel_mm + 1000 * (PLACE_RADIUS - radius) if placed else None,
+                "force_rms_error_n": force_rms * height / 0.1,
+                "peak_force_n": float(np.max(np.abs(forces))),
+                "duration_s": truth.camera_delay + 10 * height,
+            }
+        )
     placed = sum(c["placed"] for c in cans)
     return {
         "seed": scenario.seed,

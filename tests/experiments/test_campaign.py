@@ -31,15 +31,19 @@ SCENARIO = load_scenario(overrides=["cans.count=2"], seed=3)
 
 def reference(episode, scenario, episodes):
     """The campaign's episodes run one after another in this process, by index."""
-    return [run_one(episode, dataclasses.replace(scenario, seed=episode_seed(scenario.seed, i)), i)
-            for i in range(episodes)]
+    return [
+        run_one(episode, dataclasses.replace(scenario, seed=episode_seed(scenario.seed, i)), i) for i in range(episodes)
+    ]
 
 
 def comparable(records):
     """Records as stored in JSON, by index, without the wall times (which differ run to run) and the
     MCAP message counts (only a run that writes its directory has a log)."""
     records = json.loads(json.dumps(records))
-    return sorted(({k: v for k, v in r.items() if k not in ("wall_s", "mcap_messages")} for r in records), key=lambda r: r["index"])
+    return sorted(
+        ({k: v for k, v in r.items() if k not in ("wall_s", "mcap_messages")} for r in records),
+        key=lambda r: r["index"],
+    )
 
 
 def stored(out):
@@ -61,8 +65,7 @@ def test_serial_and_parallel_campaigns_give_the_same_episodes(tmp_path):
     assert {r["success"] for r in expected} == {True, False}
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        summary = run_campaign(SCENARIO, 6, out, episode=campaign_episodes.sim_episode, workers=workers,
-                               progress=False)
+        summary = run_campaign(SCENARIO, 6, out, episode=campaign_episodes.sim_episode, workers=workers, progress=False)
         assert comparable(stored(out)) == expected
         assert summary["episodes"] == summary["episodes_run"] == 6
     # Any episode re-runs alone from the saved scenario and its seed (what mobitasc run --seed does).
@@ -75,9 +78,25 @@ def test_serial_and_parallel_campaigns_give_the_same_episodes(tmp_path):
 def test_kill_and_resume_loses_and_repeats_nothing(tmp_path):
     out, episodes = tmp_path / "campaign", 10
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
-    command = [sys.executable, "-m", "mobitasc.cli", "campaign", "--episodes", str(episodes), "--workers", "2",
-               "--set", "cans.count=2", "--seed", "3", "--out", str(out), "--no-progress",
-               "--episode", "tests.experiments.campaign_episodes:slow_episode"]
+    command = [
+        sys.executable,
+        "-m",
+        "mobitasc.cli",
+        "campaign",
+        "--episodes",
+        str(episodes),
+        "--workers",
+        "2",
+        "--set",
+        "cans.count=2",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--episode",
+        "tests.experiments.campaign_episodes:slow_episode",
+    ]
     process = subprocess.Popen(command, env=env, start_new_session=True, stderr=subprocess.PIPE)
     jsonl = out / "episodes.jsonl"
     deadline = time.monotonic() + 60
@@ -106,16 +125,33 @@ def test_kill_and_resume_loses_and_repeats_nothing(tmp_path):
     assert summary["episode"] == "tests.experiments.campaign_episodes:slow_episode"
     assert (out / "distributions.png").stat().st_size > 20_000
     # Resuming a finished campaign runs nothing and rewrites the same summary.
-    assert run_campaign(SCENARIO, episodes, out, episode=campaign_episodes.slow_episode, resume=True,
-                        progress=False)["episodes_run"] == 0
+    assert (
+        run_campaign(SCENARIO, episodes, out, episode=campaign_episodes.slow_episode, resume=True, progress=False)[
+            "episodes_run"
+        ]
+        == 0
+    )
     assert jsonl.read_bytes() == after
 
 
 def test_ctrl_c_stops_the_campaign_without_recording_the_interrupted_episodes(tmp_path):
     out = tmp_path / "campaign"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
-    command = [sys.executable, "-m", "mobitasc.cli", "campaign", "--episodes", "40", "--workers", "2",
-               "--out", str(out), "--no-progress", "--episode", "tests.experiments.campaign_episodes:slow_episode"]
+    command = [
+        sys.executable,
+        "-m",
+        "mobitasc.cli",
+        "campaign",
+        "--episodes",
+        "40",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--episode",
+        "tests.experiments.campaign_episodes:slow_episode",
+    ]
     process = subprocess.Popen(command, env=env, start_new_session=True, stderr=subprocess.PIPE, text=True)
     jsonl = out / "episodes.jsonl"
     deadline = time.monotonic() + 60
@@ -133,8 +169,7 @@ def test_ctrl_c_stops_the_campaign_without_recording_the_interrupted_episodes(tm
 
 def test_errors_and_dead_workers_are_recorded_and_the_campaign_goes_on(tmp_path):
     scenario = dataclasses.replace(SCENARIO, seed=1)
-    summary = run_campaign(scenario, 8, tmp_path, episode=campaign_episodes.flaky_episode, workers=2,
-                           progress=False)
+    summary = run_campaign(scenario, 8, tmp_path, episode=campaign_episodes.flaky_episode, workers=2, progress=False)
     records = read_records(tmp_path / "episodes.jsonl")
     assert sorted(records) == list(range(8))
     kinds = {i: record["outcome"].split(":")[0] for i, record in records.items()}
@@ -148,8 +183,10 @@ def test_errors_and_dead_workers_are_recorded_and_the_campaign_goes_on(tmp_path)
     assert "RuntimeError: no grip" in next(r["error"] for r in records.values() if kinds[r["index"]] == "error")
     # The surviving episodes are exactly what they are when run alone.
     healthy = [r for r in records.values() if kinds[r["index"]] in ("ok", "fault")]
-    alone = [run_one(campaign_episodes.sim_episode, dataclasses.replace(scenario, seed=r["seed"]), r["index"])
-             for r in healthy]
+    alone = [
+        run_one(campaign_episodes.sim_episode, dataclasses.replace(scenario, seed=r["seed"]), r["index"])
+        for r in healthy
+    ]
     assert comparable(healthy) == comparable(alone)
     assert summary["outcomes"]["crash"] == sum(k == "crash" for k in kinds.values())
 
@@ -159,8 +196,9 @@ def test_ray_backend_gives_the_same_episodes(tmp_path, monkeypatch):
     assert not ray.is_initialized()
     # Ray's workers are started by its own daemons: they find the test helpers through PYTHONPATH.
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
-    summary = run_campaign(SCENARIO, 4, tmp_path, episode=campaign_episodes.sim_episode, backend="ray",
-                           workers=2, progress=False)
+    summary = run_campaign(
+        SCENARIO, 4, tmp_path, episode=campaign_episodes.sim_episode, backend="ray", workers=2, progress=False
+    )
     assert comparable(stored(tmp_path)) == comparable(reference(campaign_episodes.sim_episode, SCENARIO, 4))
     assert summary["backend"] == "ray" and summary["episodes_run"] == 4
     assert not ray.is_initialized()  # the local Ray it started is stopped again
@@ -190,21 +228,61 @@ def test_distribution_matches_the_statistics_module():
 
 
 def can(placed, error=None, force=0.5, duration=10.0, failure=None):
-    return {"placed": placed, "placement_error_mm": error, "force_rms_error_n": force, "peak_force_n": 6.0,
-            "duration_s": duration, "failure": failure}
+    return {
+        "placed": placed,
+        "placement_error_mm": error,
+        "force_rms_error_n": force,
+        "peak_force_n": 6.0,
+        "duration_s": duration,
+        "failure": failure,
+    }
 
 
 def test_summary_fields_and_worst_episodes():
     records = [
-        {"index": 0, "seed": 10, "success": True, "cans_total": 2, "cans_placed": 2, "outcome": "ok",
-         "cans": [can(True, 1.0, duration=8.0), can(True, 2.0, duration=9.0)], "wall_s": 1.0},
-        {"index": 1, "seed": 11, "success": True, "cans_total": 2, "cans_placed": 2, "outcome": "ok",
-         "cans": [can(True, 6.0, duration=12.0), can(True, 0.5, duration=7.0)], "wall_s": 2.0},
-        {"index": 2, "seed": 12, "success": False, "cans_total": 2, "cans_placed": 1, "outcome": "timeout",
-         "cans": [can(True, 3.0, duration=11.0), can(False, None, force=None, duration=60.0, failure="state timeout")],
-         "wall_s": 3.0},
-        {"index": 4, "seed": 14, "success": False, "cans_total": 1, "cans_placed": 0, "outcome": "ok",
-         "cans": [can(False, None, force=0.7, duration=30.0)], "wall_s": 2.5},
+        {
+            "index": 0,
+            "seed": 10,
+            "success": True,
+            "cans_total": 2,
+            "cans_placed": 2,
+            "outcome": "ok",
+            "cans": [can(True, 1.0, duration=8.0), can(True, 2.0, duration=9.0)],
+            "wall_s": 1.0,
+        },
+        {
+            "index": 1,
+            "seed": 11,
+            "success": True,
+            "cans_total": 2,
+            "cans_placed": 2,
+            "outcome": "ok",
+            "cans": [can(True, 6.0, duration=12.0), can(True, 0.5, duration=7.0)],
+            "wall_s": 2.0,
+        },
+        {
+            "index": 2,
+            "seed": 12,
+            "success": False,
+            "cans_total": 2,
+            "cans_placed": 1,
+            "outcome": "timeout",
+            "cans": [
+                can(True, 3.0, duration=11.0),
+                can(False, None, force=None, duration=60.0, failure="state timeout"),
+            ],
+            "wall_s": 3.0,
+        },
+        {
+            "index": 4,
+            "seed": 14,
+            "success": False,
+            "cans_total": 1,
+            "cans_placed": 0,
+            "outcome": "ok",
+            "cans": [can(False, None, force=0.7, duration=30.0)],
+            "wall_s": 2.5,
+        },
         {"index": 3, "seed": 13, "success": False, "outcome": "error: ValueError: bad", "error": "...", "wall_s": 0.1},
     ]
     summary = summarize(records, worst=4)
@@ -256,8 +334,20 @@ def test_bad_options_are_reported_naming_the_option(tmp_path, capsys):
 
 def test_pick_and_place_campaign_end_to_end(tmp_path, capsys):
     out = tmp_path / "pick"
-    argv = ["campaign", "--episodes", "3", "--workers", "2", "--set", "cans.count=1", "--seed", "7",
-            "--out", str(out), "--no-progress"]
+    argv = [
+        "campaign",
+        "--episodes",
+        "3",
+        "--workers",
+        "2",
+        "--set",
+        "cans.count=1",
+        "--seed",
+        "7",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert cli.main(argv) == 0
     assert "success rate" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())

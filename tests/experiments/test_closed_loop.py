@@ -4,10 +4,10 @@ import math
 
 import numpy as np
 import pytest
-from tests.conftest import ARM_HOME, BASE_NOMINAL
 
 from mobitasc.task import ForceConstraint, ImpedanceConstraint, PIConstraint, TaskController, VelocityConstraint
 from mobitasc.task.presets import shelf_corner_task
+from tests.conftest import ARM_HOME, BASE_NOMINAL
 
 DT = 0.004
 # Above the plate corner, tool pointing down (f2's z opposite to f1's).
@@ -57,7 +57,9 @@ def test_impedance_converges_at_the_rate_its_gains_imply(arm_fixed):
         q = q + controller.step(q, BASE_NOMINAL, np.zeros(3), dt=DT).qdot * DT
         t = k * DT
         # M e'' + D e' + K e = 0 with e(0) = -e0, e'(0) = 0
-        expected = -e0 * math.exp(-zeta * wn * t) * (math.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * math.sin(wd * t))
+        expected = (
+            -e0 * math.exp(-zeta * wn * t) * (math.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * math.sin(wd * t))
+        )
         worst = max(worst, abs((controller.chain.chi_f[0] - HOLD[0] - e0) - expected))
     assert worst < 0.03 * e0
 

@@ -10,11 +10,11 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from mobitasc import cli
+from mobitasc.experiments import episode
+from mobitasc.experiments.episode import BAG, run_episode
+from mobitasc.experiments.scenario import load_scenario
 from mobitasc.io.egm.process import EgmRobotProcess
 from mobitasc.io.logs.bag import TOPICS
-from mobitasc.experiments import episode
-from mobitasc.experiments.scenario import load_scenario
-from mobitasc.experiments.episode import BAG, run_episode
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
 SHORT = ["cans.count=1", "time_limit=5"]  # up to the transport: every topic has messages

@@ -22,8 +22,14 @@ def test_defaults_file_and_overrides_layer_in_order(tmp_path):
     "override,message",
     [
         ("camera.dely=0.3", "sim.camera.dely: unknown key 'dely' under sim.camera"),
-        ("strategy.search_speed_z=5", "strategy.search_speed_z: 5.0 is not allowed; expected a number in [0.002, 0.1] m/s"),
-        ("strategy.manipulability_gain=-1", "strategy.manipulability_gain: -1.0 is not allowed; expected a number in [0, 10] rad^2/s"),
+        (
+            "strategy.search_speed_z=5",
+            "strategy.search_speed_z: 5.0 is not allowed; expected a number in [0.002, 0.1] m/s",
+        ),
+        (
+            "strategy.manipulability_gain=-1",
+            "strategy.manipulability_gain: -1.0 is not allowed; expected a number in [0, 10] rad^2/s",
+        ),
         ("sim.camera.rate=fast", "sim.camera.rate: expected a number, got 'fast'"),
         ("estimator_method=kalman", "estimator_method: 'kalman' is not one of"),
         ("cans=3", "sim.scene.cans: is a section"),

@@ -10,8 +10,15 @@ from mobitasc.robots import ARM_JOINTS, BASE_JOINTS, arrangement_urdf, load_arra
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 # Standard DH of the YuMi left arm from docs/method.md (section 4): (theta0 deg, d m, a m, alpha deg) per joint.
-DH = [(0, 0.100, 0.030, 90), (-180, 0, 0.030, 90), (0, 0.25156, 0.04188, -90), (-90, 0, 0.0405, -90),
-      (180, 0.265, 0.027, -90), (180, 0, 0.027, -90), (0, 0.029, 0, 0)]
+DH = [
+    (0, 0.100, 0.030, 90),
+    (-180, 0, 0.030, 90),
+    (0, 0.25156, 0.04188, -90),
+    (-90, 0, 0.0405, -90),
+    (180, 0.265, 0.027, -90),
+    (180, 0, 0.027, -90),
+    (0, 0.029, 0, 0),
+]
 
 
 def homogeneous(rot, pos):
@@ -28,9 +35,14 @@ def dh_flange(q):
     t = homogeneous(rz @ ry @ rx, [0.05355, 0.07250, 0.41492])
     for qi, (theta0, d, a, alpha) in zip(q, DH):
         th, al = qi + math.radians(theta0), math.radians(alpha)
-        t = t @ np.array([[math.cos(th), -math.sin(th) * math.cos(al), math.sin(th) * math.sin(al), a * math.cos(th)],
-                          [math.sin(th), math.cos(th) * math.cos(al), -math.cos(th) * math.sin(al), a * math.sin(th)],
-                          [0, math.sin(al), math.cos(al), d], [0, 0, 0, 1]])
+        t = t @ np.array(
+            [
+                [math.cos(th), -math.sin(th) * math.cos(al), math.sin(th) * math.sin(al), a * math.cos(th)],
+                [math.sin(th), math.cos(th) * math.cos(al), -math.cos(th) * math.sin(al), a * math.sin(th)],
+                [0, math.sin(al), math.cos(al), d],
+                [0, 0, 0, 1],
+            ]
+        )
     return t
 
 
@@ -52,7 +64,9 @@ def test_arm_forward_kinematics_matches_the_dh_model(arm_fixed):
         expected = dh_flange(q[arm])
         assert np.allclose(pose.translation, expected[:3, 3], atol=1e-9)
         assert np.allclose(pose.rotation, expected[:3, :3], atol=1e-9)
-    assert np.allclose(arm_fixed.frame_pose(arm_fixed.neutral(), "link_7_l").translation, [0.5646, -0.0007, 0.4174], atol=1e-4)
+    assert np.allclose(
+        arm_fixed.frame_pose(arm_fixed.neutral(), "link_7_l").translation, [0.5646, -0.0007, 0.4174], atol=1e-4
+    )
 
 
 def test_limits_are_the_yumi_table_in_si_units(arm_fixed):

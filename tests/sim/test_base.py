@@ -21,9 +21,7 @@ ZERO = np.zeros(7)
 
 
 def mujoco_base(world):
-    return world.data.qpos[world.scene.base_qpos].copy(), world.data.qvel[
-        world.scene.base_dof
-    ].copy()
+    return world.data.qpos[world.scene.base_qpos].copy(), world.data.qvel[world.scene.base_dof].copy()
 
 
 def test_base_follows_the_figure_eight_exactly():
@@ -42,9 +40,7 @@ def test_base_follows_the_figure_eight_exactly():
     q = world.description_q()
     q[world.robot.joint_indices(BASE_JOINTS)] = qpos
     plate = world.robot.frame_pose(q, "plate")
-    assert (
-        np.abs(plate.translation - world.data.xpos[world.scene.plate_body]).max() < 1e-9
-    )
+    assert np.abs(plate.translation - world.data.xpos[world.scene.plate_body]).max() < 1e-9
 
 
 def test_commanded_twist_under_acceleration_limits():
@@ -60,9 +56,7 @@ def test_commanded_twist_under_acceleration_limits():
     accelerations = np.array(accelerations)
     assert np.hypot(accelerations[:, 0], accelerations[:, 1]).max() <= 0.5 + 1e-12
     assert np.abs(accelerations[:, 2]).max() <= 1.0 + 1e-12
-    assert (
-        np.hypot(accelerations[:, 0], accelerations[:, 1]).max() > 0.4
-    )  # the limit is what binds first
+    assert np.hypot(accelerations[:, 0], accelerations[:, 1]).max() > 0.4  # the limit is what binds first
     assert np.abs(speeds[-1] - twist).max() < 1e-5
     # Too fast is clipped to the drive's limits.
     robot.exchange(Command(qdot=ZERO, base_twist=np.array([3.0, 0.0, 2.0])))
@@ -75,9 +69,7 @@ def test_arm_on_base_moves_with_the_base():
     world = robot.world
     assert world.path is None
     for _ in range(400):
-        feedback = robot.exchange(
-            Command(qdot=ZERO, base_twist=np.array([0.1, 0.05, 0.2]))
-        )
+        feedback = robot.exchange(Command(qdot=ZERO, base_twist=np.array([0.1, 0.05, 0.2])))
     truth = world.truth()
     assert np.linalg.norm(truth.base_pose[:2]) > 0.05
     q = world.robot.neutral()
@@ -115,11 +107,7 @@ def test_random_paths_seeded_and_within_limits():
         assert np.abs(out_a[0, :2] - config.center).max() <= config.radius + 1e-12
     assert differ
     speed, accel, yaw_rate, _ = path_extremes(a, 60.0)
-    assert (
-        speed <= config.speed_limit
-        and accel <= config.accel_limit
-        and yaw_rate <= config.yaw_rate_limit
-    )
+    assert speed <= config.speed_limit and accel <= config.accel_limit and yaw_rate <= config.yaw_rate_limit
     assert speed > 0.2 * config.speed_limit  # and it does move
 
 
@@ -141,9 +129,7 @@ def test_paths_are_consistent_derivatives():
 
 
 def test_shuttle_cruises_at_constant_velocity_within_its_limits():
-    config = ShuttleConfig(
-        direction=0.6, length=0.24, speed=0.1, accel=0.4, start_time=2.0
-    )
+    config = ShuttleConfig(direction=0.6, length=0.24, speed=0.1, accel=0.4, start_time=2.0)
     path = ShuttlePath(config)
     axis = np.array([math.cos(config.direction), math.sin(config.direction)])
     out = np.empty((3, 3))
@@ -170,9 +156,7 @@ def test_shuttle_cruises_at_constant_velocity_within_its_limits():
     assert accel <= config.accel + 1e-12 and accel > 0.99 * config.accel
     # Cruise intervals: 1.7 s each, every half period, the first right after the speed-up.
     cruises = path.cruises(20.0)
-    assert cruises[0][0] == pytest.approx(
-        config.start_time + 2 * config.speed / config.accel
-    )
+    assert cruises[0][0] == pytest.approx(config.start_time + 2 * config.speed / config.accel)
     for start, end in cruises[:-1]:
         assert end - start == pytest.approx(path.cruise_time)
         assert path.cruising(start + 1e-6) and path.cruising(end - 1e-6)
@@ -204,7 +188,5 @@ def test_stop_brings_arm_and_base_to_rest():
         robot.exchange(Command(qdot=np.full(7, 0.2)))
     robot.stop()
     truth = robot.world.truth()
-    assert (
-        np.abs(truth.base_velocity).max() < 1e-6 and np.abs(truth.arm_qdot).max() < 1e-3
-    )
+    assert np.abs(truth.base_velocity).max() < 1e-6 and np.abs(truth.arm_qdot).max() < 1e-3
     assert math.isfinite(truth.time)

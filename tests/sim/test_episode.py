@@ -19,14 +19,9 @@ def episode(robot, cycles=400):
     seen = [feedback.q.tobytes()]
     for k in range(cycles):
         qdot = 0.2 * np.sin(0.05 * k + np.arange(7))
-        feedback = robot.exchange(
-            Command(qdot=qdot, gripper_on=(k % 100 == 50) or None)
-        )
+        feedback = robot.exchange(Command(qdot=qdot, gripper_on=(k % 100 == 50) or None))
         seen.append(feedback.q.tobytes() + feedback.wrench.tobytes())
-        seen.extend(
-            (m.sensor, m.t_capture, m.t_arrival, m.values.tobytes())
-            for m in feedback.measurements
-        )
+        seen.extend((m.sensor, m.t_capture, m.t_arrival, m.values.tobytes()) for m in feedback.measurements)
     seen.append(robot.world.data.qpos.tobytes() + robot.world.data.qvel.tobytes())
     return seen
 
@@ -40,9 +35,7 @@ def test_same_seed_same_episode_bit_for_bit():
     assert episode(first) == a
     other = SimRobot(CONFIG, seed=22)
     assert episode(other) != a
-    assert [c.radius for c in other.world.scene.cans] != [
-        c.radius for c in first.world.scene.cans
-    ]
+    assert [c.radius for c in other.world.scene.cans] != [c.radius for c in first.world.scene.cans]
 
 
 def test_non_finite_commands_do_not_crash_the_world():
@@ -51,9 +44,7 @@ def test_non_finite_commands_do_not_crash_the_world():
     bad = np.full(7, np.nan)
     bad[3] = 0.1
     for _ in range(50):
-        feedback = robot.exchange(
-            Command(qdot=bad, base_twist=np.array([np.inf, 0.0, 0.0]))
-        )
+        feedback = robot.exchange(Command(qdot=bad, base_twist=np.array([np.inf, 0.0, 0.0])))
     faults = [text for _, text in robot.world.faults]
     assert "non-finite joint velocity reference, used 0" in faults
     assert "non-finite base twist, used 0" in faults
@@ -72,11 +63,7 @@ def test_export_reads_back_in_the_estimate_format(tmp_path):
     expected = [m for m in world.log if m.sensor in ("imu", "wheel", "camera")]
     assert len(back) == len(expected) > 0
     for got, want in zip(back, expected):
-        assert (
-            got.sensor == want.sensor
-            and got.t_capture == want.t_capture
-            and got.t_arrival == want.t_arrival
-        )
+        assert got.sensor == want.sensor and got.t_capture == want.t_capture and got.t_arrival == want.t_arrival
         assert np.array_equal(got.values, want.values)
     assert {m.sensor for m in back} == {"imu", "wheel", "camera"}
     with truth_path.open() as handle:

@@ -60,23 +60,62 @@ def test_no_faults_by_default_and_one_kind_at_a_time():
     assert load_scenario(overrides=["faults.ft_spike.enabled=true"]).sim.faults.enabled() == ("ft_spike",)
 
 
-@pytest.mark.parametrize("override, message", [
-    ("faults.camera_dropout.duration=-1", "sim.faults.camera_dropout.duration: -1.0 is not allowed; expected a number in [0, 3600] s"),
-    ("faults.camera_dropout.magnitude=1.5", "sim.faults.camera_dropout.magnitude: 1.5 is not allowed; expected a number in [0, 1]"),
-    ("faults.camera_late.start=5000", "sim.faults.camera_late.start: 5000.0 is not allowed; expected a number in [0, 3600] s"),
-    ("faults.imu_bias_jump.gyro=2", "sim.faults.imu_bias_jump.gyro: 2.0 is not allowed; expected a number in [-1, 1] rad/s"),
-    ("faults.encoder_slip.magnitude=-1", "sim.faults.encoder_slip.magnitude: -1.0 is not allowed; expected a number in [-0.9, 2]"),
-    ("faults.non_finite.sensors=[imu,gps]", "sim.faults.non_finite.sensors: ['imu', 'gps'] must name some of imu, wheel, camera, ft"),
-    ("faults.ft_spike.probability=.nan", "sim.faults.ft_spike.probability: nan is not allowed; expected a number in [0, 1]"),
-    ("faults.contact_push.direction=[0,0,0]", "sim.faults.contact_push.direction: (0.0, 0.0, 0.0) must be a finite non-zero 3-vector"),
-    ("faults.contact_push.trigger=soon", "sim.faults.contact_push.trigger: 'soon' is not one of time, contact"),
-    ("faults.encoder_slip.enabled=3", "sim.faults.encoder_slip.enabled: expected true or false, got 3"),
-    ("faults.gps_jump.start=1", "sim.faults.gps_jump.start: unknown key 'gps_jump' under sim.faults"),
-    ("faults.egm_packet_loss.magnitude=1.5", "sim.faults.egm_packet_loss.magnitude: 1.5 is not allowed; expected a number in [0, 1]"),
-    ("faults.egm_packet_loss.direction=up", "sim.faults.egm_packet_loss.direction: 'up' is not one of both, to_robot, to_controller"),
-    ("faults.egm_outage.duration=-0.2", "sim.faults.egm_outage.duration: -0.2 is not allowed; expected a number in [0, 3600] s"),
-    ("faults.egm_outage.start=.inf", "sim.faults.egm_outage.start: inf is not allowed; expected a number in [0, 3600] s"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "faults.camera_dropout.duration=-1",
+            "sim.faults.camera_dropout.duration: -1.0 is not allowed; expected a number in [0, 3600] s",
+        ),
+        (
+            "faults.camera_dropout.magnitude=1.5",
+            "sim.faults.camera_dropout.magnitude: 1.5 is not allowed; expected a number in [0, 1]",
+        ),
+        (
+            "faults.camera_late.start=5000",
+            "sim.faults.camera_late.start: 5000.0 is not allowed; expected a number in [0, 3600] s",
+        ),
+        (
+            "faults.imu_bias_jump.gyro=2",
+            "sim.faults.imu_bias_jump.gyro: 2.0 is not allowed; expected a number in [-1, 1] rad/s",
+        ),
+        (
+            "faults.encoder_slip.magnitude=-1",
+            "sim.faults.encoder_slip.magnitude: -1.0 is not allowed; expected a number in [-0.9, 2]",
+        ),
+        (
+            "faults.non_finite.sensors=[imu,gps]",
+            "sim.faults.non_finite.sensors: ['imu', 'gps'] must name some of imu, wheel, camera, ft",
+        ),
+        (
+            "faults.ft_spike.probability=.nan",
+            "sim.faults.ft_spike.probability: nan is not allowed; expected a number in [0, 1]",
+        ),
+        (
+            "faults.contact_push.direction=[0,0,0]",
+            "sim.faults.contact_push.direction: (0.0, 0.0, 0.0) must be a finite non-zero 3-vector",
+        ),
+        ("faults.contact_push.trigger=soon", "sim.faults.contact_push.trigger: 'soon' is not one of time, contact"),
+        ("faults.encoder_slip.enabled=3", "sim.faults.encoder_slip.enabled: expected true or false, got 3"),
+        ("faults.gps_jump.start=1", "sim.faults.gps_jump.start: unknown key 'gps_jump' under sim.faults"),
+        (
+            "faults.egm_packet_loss.magnitude=1.5",
+            "sim.faults.egm_packet_loss.magnitude: 1.5 is not allowed; expected a number in [0, 1]",
+        ),
+        (
+            "faults.egm_packet_loss.direction=up",
+            "sim.faults.egm_packet_loss.direction: 'up' is not one of both, to_robot, to_controller",
+        ),
+        (
+            "faults.egm_outage.duration=-0.2",
+            "sim.faults.egm_outage.duration: -0.2 is not allowed; expected a number in [0, 3600] s",
+        ),
+        (
+            "faults.egm_outage.start=.inf",
+            "sim.faults.egm_outage.start: inf is not allowed; expected a number in [0, 3600] s",
+        ),
+    ],
+)
 def test_bad_values_are_rejected_naming_the_field(override, message):
     with pytest.raises(ScenarioError) as error:
         load_scenario(overrides=[override])
@@ -84,15 +123,19 @@ def test_bad_values_are_rejected_naming_the_field(override, message):
 
 
 def test_link_faults_lose_their_window_and_direction_reproducibly():
-    faults = FaultsConfig(egm_packet_loss=dataclasses.replace(FaultsConfig().egm_packet_loss, enabled=True, start=1.0),
-                          egm_outage=dataclasses.replace(FaultsConfig().egm_outage, enabled=True, start=3.0))
+    faults = FaultsConfig(
+        egm_packet_loss=dataclasses.replace(FaultsConfig().egm_packet_loss, enabled=True, start=1.0),
+        egm_outage=dataclasses.replace(FaultsConfig().egm_outage, enabled=True, start=3.0),
+    )
     times = np.arange(0.0, 5.0, 0.004)
 
     def losses(seed):
         injector = LinkFaultInjector(faults, seed)
         injector.reset()
-        return [[injector.lose(d, c, t, None) for t in times] for d, c in
-                (("to_controller", "egm"), ("to_robot", "egm"), ("to_controller", "side"))]
+        return [
+            [injector.lose(d, c, t, None) for t in times]
+            for d, c in (("to_controller", "egm"), ("to_robot", "egm"), ("to_controller", "side"))
+        ]
 
     (feedback, commands, side), again = losses(3), losses(3)
     assert [feedback, commands, side] == again and losses(4)[0] != feedback  # the seed decides
@@ -100,7 +143,7 @@ def test_link_faults_lose_their_window_and_direction_reproducibly():
     assert all(feedback[i] for i in np.flatnonzero(outage))  # the default cuts the feedback only
     assert not any(commands[i] == "egm_outage" for i in range(len(times)))
     assert [bool(k) for k in side] == list(outage)  # packet loss leaves the side channel alone
-    assert not any(feedback[: 250]) and not any(commands[: 250])  # before its start
+    assert not any(feedback[:250]) and not any(commands[:250])  # before its start
     for lost in (feedback, commands):
         rate = np.mean([k == "egm_packet_loss" for k, t in zip(lost, times) if t >= 1.0 and not 3.0 <= t < 3.2])
         assert 0.08 < rate < 0.12
@@ -151,7 +194,9 @@ def test_imu_bias_jump_and_encoder_slip_change_their_window_only(clean):
         for t, m in after.items():
             want = expect(before[t].values) if in_window(t) else before[t].values
             np.testing.assert_allclose(m.values, want, rtol=1e-12, atol=1e-12)
-        assert world.injector.counts[(sensor == "imu" and "imu_bias_jump") or "encoder_slip"] == sum(map(in_window, before))
+        assert world.injector.counts[(sensor == "imu" and "imu_bias_jump") or "encoder_slip"] == sum(
+            map(in_window, before)
+        )
 
 
 def test_non_finite_readings_reach_the_controller_from_every_sensor_and_are_rejected(clean):
@@ -247,8 +292,13 @@ def test_a_camera_dropout_in_contact_degrades_and_recovers():
 
 @pytest.mark.episode
 def test_non_finite_readings_on_every_sensor_do_not_crash_an_episode():
-    overrides = ["cans.count=1", "time_limit=8", "faults.non_finite.enabled=true", "faults.non_finite.start=0",
-                 "faults.non_finite.magnitude=0.2"]
+    overrides = [
+        "cans.count=1",
+        "time_limit=8",
+        "faults.non_finite.enabled=true",
+        "faults.non_finite.start=0",
+        "faults.non_finite.magnitude=0.2",
+    ]
     metrics = run_episode(load_scenario(overrides=overrides))
     # One F/T reading in five is lost: five in a row come within seconds, and the strategy stops safely.
     assert metrics["outcome"] == "F/T reading lost for 5 cycles" and metrics["injected_faults"]["non_finite"] > 100
@@ -264,7 +314,11 @@ def test_an_egm_outage_stops_the_arm_and_the_session_resumes():
     # the watchdog's reaction time (feedback three cycles overdue) and the zeros' way over.
     assert server["outage_cycles"] == 50 and server["outage_stopped_cycles"] >= 44
     assert link["watchdog_silence_fires"] >= 1 and metrics["watchdog_fires"] >= link["watchdog_silence_fires"]
-    assert metrics["egm_datagrams_lost"] == {"lost_to_controller": 50, "lost_to_robot": 0, "side_lost": server["side_lost"]}
+    assert metrics["egm_datagrams_lost"] == {
+        "lost_to_controller": 50,
+        "lost_to_robot": 0,
+        "side_lost": server["side_lost"],
+    }
     assert metrics["injected_faults"]["egm_outage"] == 50 + server["side_lost"]
     assert server["ended_by"] == "stop_event" and not metrics["unsafe"] and metrics["cans_lost"] == 0
 
@@ -282,8 +336,24 @@ def test_ten_percent_egm_packet_loss_still_places_the_can():
 @pytest.mark.episode
 def test_faults_all_campaign_counts_crashes_unsafe_and_lost_cans_per_kind(tmp_path, capsys):
     out = tmp_path / "faults"
-    argv = ["campaign", "--faults", "all", "--episodes", str(len(FAULT_KINDS)), "--workers", "2",
-            "--set", "cans.count=1", "--set", "time_limit=2", "--seed", "4", "--out", str(out), "--no-progress"]
+    argv = [
+        "campaign",
+        "--faults",
+        "all",
+        "--episodes",
+        str(len(FAULT_KINDS)),
+        "--workers",
+        "2",
+        "--set",
+        "cans.count=1",
+        "--set",
+        "time_limit=2",
+        "--seed",
+        "4",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert cli.main(argv) == 0
     assert "crashes, unsafe" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
@@ -294,14 +364,20 @@ def test_faults_all_campaign_counts_crashes_unsafe_and_lost_cans_per_kind(tmp_pa
         assert {"unsafe", "cans_lost", "errors", "successes", "outcomes"} <= counts.keys()
     total = summary["by_fault"]["total"]
     assert total["episodes"] == len(FAULT_KINDS)
-    assert (summary["crashes"], summary["unsafe"], summary["cans_lost"]) == (total["crashes"], total["unsafe"], total["cans_lost"])
+    assert (summary["crashes"], summary["unsafe"], summary["cans_lost"]) == (
+        total["crashes"],
+        total["unsafe"],
+        total["cans_lost"],
+    )
     records = read_records(out / "episodes.jsonl")
     for index, record in records.items():
         assert record["fault"] == FAULT_KINDS[index % len(FAULT_KINDS)]
         assert "max_true_force_n" in record and "joint_limit_hits" in record
         assert record["link"] == ("egm" if record["fault"] in LINK_KINDS else "inproc")
     assert json.loads((out / "campaign.json").read_text())["faults"] == list(FAULT_KINDS)
-    assert cli.main(["campaign", "--faults", "camera_dropout,gps", "--episodes", "1", "--out", str(tmp_path / "x")]) == 2
+    assert (
+        cli.main(["campaign", "--faults", "camera_dropout,gps", "--episodes", "1", "--out", str(tmp_path / "x")]) == 2
+    )
     assert "faults: 'camera_dropout,gps' must name distinct kinds" in capsys.readouterr().err
 
 

@@ -55,8 +55,12 @@ def test_eased_time_kernel_matches_its_definition_and_differences():
         g, dg, ddg = paths.eased_time(float(t), 1.0, 2.0)
         assert K.warp_kernel(float(t), 1.0, 2.0) == pytest.approx((g, dg, ddg), rel=1e-15, abs=1e-15)
         h = 1e-5
-        assert dg == pytest.approx((paths.eased_time(t + h, 1.0, 2.0)[0] - paths.eased_time(t - h, 1.0, 2.0)[0]) / (2 * h), abs=1e-8)
-        assert ddg == pytest.approx((paths.eased_time(t + h, 1.0, 2.0)[1] - paths.eased_time(t - h, 1.0, 2.0)[1]) / (2 * h), abs=1e-4)
+        assert dg == pytest.approx(
+            (paths.eased_time(t + h, 1.0, 2.0)[0] - paths.eased_time(t - h, 1.0, 2.0)[0]) / (2 * h), abs=1e-8
+        )
+        assert ddg == pytest.approx(
+            (paths.eased_time(t + h, 1.0, 2.0)[1] - paths.eased_time(t - h, 1.0, 2.0)[1]) / (2 * h), abs=1e-4
+        )
 
 
 def test_random_path_kernel_matches_its_definition():
@@ -113,12 +117,12 @@ def test_imu_true_values_are_the_mount_points_acceleration():
     def position(t):
         psi = 0.3 + 0.5 * t + 0.2 * t * t
         c, s = math.cos(psi), math.sin(psi)
-        return np.array([0.2 * t * t, -0.1 * t ** 3]) + np.array([[c, -s], [s, c]]) @ mount
+        return np.array([0.2 * t * t, -0.1 * t**3]) + np.array([[c, -s], [s, c]]) @ mount
 
     t = 0.7
     psi, w, alpha = 0.3 + 0.5 * t + 0.2 * t * t, 0.5 + 0.4 * t, 0.4
     state = np.array([[0.0, 0.0, psi], [0.0, 0.0, w], [0.4, -0.6 * t, alpha]])
-    world_acc = (position(t + h) - 2 * position(t) + position(t - h)) / h ** 2
+    world_acc = (position(t + h) - 2 * position(t) + position(t - h)) / h**2
     c, s = math.cos(psi), math.sin(psi)
     expected = np.array([[c, s], [-s, c]]) @ world_acc
     values = sensors.imu_true(state, mount, np.empty(3))
@@ -137,7 +141,12 @@ def test_plate_wrench_kernel_matches_its_definition():
 def test_log_kernel_matches_its_definition():
     rng = np.random.default_rng(10)
     for _ in range(500):
-        wrench, state, tcp, corner = rng.standard_normal(6), rng.standard_normal((3, 3)), rng.standard_normal(3), rng.standard_normal(3)
+        wrench, state, tcp, corner = (
+            rng.standard_normal(6),
+            rng.standard_normal((3, 3)),
+            rng.standard_normal(3),
+            rng.standard_normal(3),
+        )
         rot_t = rng.standard_normal(9).reshape(3, 3).T
         expected = np.concatenate([[1.5], wrench[:3], state[0], state[1, :2], rot_t @ (tcp - corner)])
         assert np.array_equal(truth.log_row(np.empty(12), 1.5, wrench, state, tcp, corner, rot_t), expected)
@@ -219,7 +228,9 @@ def test_contact_force_kernel_matches_mj_contact_force(cone):
         K.contact_force_kernel(c.efc_address, c.dim, c.friction, data.efc_force, i, cone == "pyramidal", force)
         mujoco.mj_contactForce(model, data, i, wrench)
         assert np.array_equal(force, wrench[:3])
-        definition = safety.contact_force(c.efc_address, c.dim, c.friction, data.efc_force, i, cone == "pyramidal", np.empty(3))
+        definition = safety.contact_force(
+            c.efc_address, c.dim, c.friction, data.efc_force, i, cone == "pyramidal", np.empty(3)
+        )
         assert np.allclose(definition, wrench[:3], rtol=1e-12, atol=1e-12)
         tangential |= bool(np.any(force[1:] != 0.0))
     assert tangential
@@ -238,7 +249,18 @@ def test_robot_contact_force_kernel_matches_numpy(cone, held):
             mujoco.mj_contactForce(model, data, i, wrench)
             world = c.frame[i].reshape(3, 3).T @ wrench[:3]
             total = total + world if second else total - world
-    arguments = (c.geom, c.efc_address, c.dim, c.friction, c.frame, data.efc_force, data.ncon, robot, held, cone == "pyramidal")
+    arguments = (
+        c.geom,
+        c.efc_address,
+        c.dim,
+        c.friction,
+        c.frame,
+        data.efc_force,
+        data.ncon,
+        robot,
+        held,
+        cone == "pyramidal",
+    )
     assert K.robot_contact_force_kernel(*arguments) == np.linalg.norm(total) > 0.0
     assert safety.robot_contact_force(*arguments) == pytest.approx(np.linalg.norm(total), rel=1e-12)
 
@@ -284,7 +306,9 @@ def test_encoder_kernel_matches_numpy(steps):
         definition = sensors.encoder_reading(v, direction, definition_steer, radii, settings, kinematics.pinv, draws, 1)
         values = K.encoder_kernel(v, direction, steer, radii, settings, kinematics.pinv, draws, 1)
         assert np.array_equal(values, expected) and np.array_equal(steer, expected_steer)
-        assert np.allclose(definition, expected, rtol=1e-12, atol=1e-13) and np.array_equal(definition_steer, expected_steer)
+        assert np.allclose(definition, expected, rtol=1e-12, atol=1e-13) and np.array_equal(
+            definition_steer, expected_steer
+        )
 
 
 @pytest.mark.parametrize("write", [K.step_kernel, step_inputs.step_inputs])

@@ -116,9 +116,7 @@ class Picker:
 
         def residual(x):
             q_full[self.arm] = x
-            pin.framesForwardKinematics(
-                self.description.model, self.description.data, q_full
-            )
+            pin.framesForwardKinematics(self.description.model, self.description.data, q_full)
             return pin.log6(self.description.data.oMf[self.frame].actInv(target)).vector
 
         # A local solver: from the last solution first (so the waypoints stay on one branch),
@@ -145,9 +143,7 @@ class Picker:
             error = q_target - self.feedback.q
             if np.abs(error).max() < tolerance:
                 return
-            self.feedback = self.robot.exchange(
-                Command(qdot=np.clip(8.0 * error, -speed, speed))
-            )
+            self.feedback = self.robot.exchange(Command(qdot=np.clip(8.0 * error, -speed, speed)))
         raise AssertionError("the arm did not reach its waypoint")
 
     def line(self, start, end, steps):
@@ -174,9 +170,7 @@ def pick_can(robot, index, lift=0.06):
 
 
 def test_gripper_holds_lifts_and_releases():
-    robot = SimRobot(
-        SimConfig(path="none", initial_base_pose=(0.42, 0.22, 0.0)), seed=3
-    )
+    robot = SimRobot(SimConfig(path="none", initial_base_pose=(0.42, 0.22, 0.0)), seed=3)
     picker, gripped, _ = pick_can(robot, 1)
     world = robot.world
     start = world.scene.cans[1].position
@@ -186,9 +180,7 @@ def test_gripper_holds_lifts_and_releases():
     # Lifted with the TCP (the can hangs under the cup), and the weld carries its weight.
     assert truth.can_positions[1][2] - start[2] == pytest.approx(0.058, abs=2e-3)
     assert np.linalg.norm(truth.can_positions[1][:2] - start[:2]) < 2e-3
-    assert world.holding_force() == pytest.approx(
-        world.scene.cans[1].mass * GRAVITY, rel=0.02
-    )
+    assert world.holding_force() == pytest.approx(world.scene.cans[1].mass * GRAVITY, rel=0.02)
     feedback = robot.exchange(Command(qdot=np.zeros(7), gripper_on=False))
     assert not feedback.gripper_holding
     settle(robot, 0.6)
@@ -209,9 +201,5 @@ def test_gripper_lets_go_above_its_holding_force():
     # Resting on the stand the weld carries nothing; lifting a 3.4 N can overloads the 2 N limit.
     assert gripped
     assert not picker.feedback.gripper_holding and world.truth().held_can is None
-    assert world.events[-1][1].startswith("overload") and world.events[-1][1].endswith(
-        "dropped can 1"
-    )
-    assert world.truth().can_positions[1][2] == pytest.approx(
-        world.scene.cans[1].position[2], abs=2e-3
-    )
+    assert world.events[-1][1].startswith("overload") and world.events[-1][1].endswith("dropped can 1")
+    assert world.truth().can_positions[1][2] == pytest.approx(world.scene.cans[1].position[2], abs=2e-3)

@@ -26,20 +26,13 @@ def test_kinematics_match_pinocchio(arrangement):
             np.minimum(robot.position_upper, 2.0),
         )
         for name in robot.joint_names:
-            data.qpos[model.jnt_qposadr[model.joint(name).id]] = q[
-                robot.joint_index(name)
-            ]
+            data.qpos[model.jnt_qposadr[model.joint(name).id]] = q[robot.joint_index(name)]
         mujoco.mj_kinematics(model, data)
         for link, body in scene.link_body.items():
             pose = robot.frame_pose(q, link)
             worst = max(worst, np.abs(pose.translation - data.xpos[body]).max())
-            worst = max(
-                worst, np.abs(pose.rotation - data.xmat[body].reshape(3, 3)).max()
-            )
-    assert (
-        len(scene.link_body)
-        == len([f for f in robot.model.frames if f.type == pin.BODY]) - 1
-    )
+            worst = max(worst, np.abs(pose.rotation - data.xmat[body].reshape(3, 3)).max())
+    assert len(scene.link_body) == len([f for f in robot.model.frames if f.type == pin.BODY]) - 1
     assert worst < 1e-9
 
 
@@ -52,9 +45,7 @@ def test_rpy_quaternion_is_urdf_convention():
 
 
 def test_scene_contents_arm_fixed():
-    world = SimWorld(
-        SimConfig(path="none", initial_base_pose=(0.42, 0.22, 0.0)), seed=4
-    )
+    world = SimWorld(SimConfig(path="none", initial_base_pose=(0.42, 0.22, 0.0)), seed=4)
     truth = world.truth()
     # The paper's setup: plate top at about 0.044 m above the arm's mounting surface.
     plate_top = truth.plate[2, 3] + 0.008
@@ -92,11 +83,7 @@ def test_cans_drawn_per_episode_within_ranges():
         cans = SimWorld(config, seed=seed).scene.cans
         assert len(cans) == 4
         for can in cans:
-            assert (
-                0.030 <= can.radius <= 0.040
-                and 0.09 <= can.height <= 0.13
-                and can.mass == 0.35
-            )
+            assert 0.030 <= can.radius <= 0.040 and 0.09 <= can.height <= 0.13 and can.mass == 0.35
         sizes.append([(c.radius, c.height) for c in cans])
     assert sizes[0] != sizes[1]
 

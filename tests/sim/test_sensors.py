@@ -89,9 +89,7 @@ def test_imu_encoder_and_ft_rates_and_delays(default_run):
         readings = by_sensor(cycles, sensor)
         captures = np.array([m.t_capture for m in readings])
         assert np.allclose(np.diff(captures), period, atol=1e-9), sensor
-        assert np.allclose(
-            [m.t_arrival - m.t_capture for m in readings], delay, atol=1e-12
-        ), sensor
+        assert np.allclose([m.t_arrival - m.t_capture for m in readings], delay, atol=1e-12), sensor
         assert len(readings) == pytest.approx(4.0 / period, abs=1), sensor
     # The F/T reading of a cycle is taken at its last physics step and comes with that cycle's feedback.
     for t, measurements in cycles[1:]:
@@ -138,9 +136,7 @@ def test_camera_dropouts_and_delay_spread():
 def test_imu_equals_analytic_values_on_a_circle():
     radius, rate = 0.12, 0.6
     config = SimConfig(imu=QUIET_IMU, path="none")
-    robot = SimRobot(
-        config, seed=2, path=CirclePath(center=(0.42, 0.22), radius=radius, rate=rate)
-    )
+    robot = SimRobot(config, seed=2, path=CirclePath(center=(0.42, 0.22), radius=radius, rate=rate))
     readings = by_sensor(run(robot, 1.0), "imu")
     values = np.array([m.values for m in readings])
     # Uniform circular motion, heading along the tangent: centripetal acceleration to the left.
@@ -165,9 +161,7 @@ def test_imu_off_axis_mount_on_a_circle():
         ]
         expected = body(-(rate**2) * (point - [1.0, 2.0]), psi)
         values = imu.sample(t, state).values
-        assert np.abs(values[:2] - expected).max() < 1e-12 and values[
-            2
-        ] == pytest.approx(rate, abs=1e-15)
+        assert np.abs(values[:2] - expected).max() < 1e-12 and values[2] == pytest.approx(rate, abs=1e-15)
 
 
 def test_imu_bias_is_a_random_walk_and_noise_is_white():
@@ -189,9 +183,7 @@ def test_imu_bias_is_a_random_walk_and_noise_is_white():
     # Increments of a random walk are uncorrelated.
     assert abs(np.corrcoef(steps[:-1, 0], steps[1:, 0])[0, 1]) < 0.05
     noisy = Imu(
-        ImuConfig(
-            accel_bias=0.0, gyro_bias=0.0, accel_bias_walk=0.0, gyro_bias_walk=0.0
-        ),
+        ImuConfig(accel_bias=0.0, gyro_bias=0.0, accel_bias_walk=0.0, gyro_bias_walk=0.0),
         (0.0, 0.0),
     )
     noisy.reset(np.random.default_rng(4))
@@ -200,9 +192,7 @@ def test_imu_bias_is_a_random_walk_and_noise_is_white():
 
 
 def test_wheel_least_squares_recovers_the_twist():
-    kinematics = WheelKinematics(
-        ((0.22, 0.18), (0.22, -0.18), (-0.22, 0.18), (-0.22, -0.18)), 0.075
-    )
+    kinematics = WheelKinematics(((0.22, 0.18), (0.22, -0.18), (-0.22, 0.18), (-0.22, -0.18)), 0.075)
     rng = np.random.default_rng(7)
     steer = np.zeros(4)
     for _ in range(50):
@@ -211,15 +201,9 @@ def test_wheel_least_squares_recovers_the_twist():
         assert np.all(np.abs(np.diff(steer)) < 2 * math.pi)
         assert np.abs(kinematics.twist_from_wheels(speeds, steer) - twist).max() < 1e-12
     # Reversing: the wheels turn back instead of steering round by pi.
-    forward_speeds, forward_steer = kinematics.wheel_states(
-        np.array([0.3, 0.0, 0.0]), np.zeros(4)
-    )
-    back_speeds, back_steer = kinematics.wheel_states(
-        np.array([-0.3, 0.0, 0.0]), forward_steer
-    )
-    assert np.allclose(back_steer, forward_steer) and np.allclose(
-        back_speeds, -forward_speeds
-    )
+    forward_speeds, forward_steer = kinematics.wheel_states(np.array([0.3, 0.0, 0.0]), np.zeros(4))
+    back_speeds, back_steer = kinematics.wheel_states(np.array([-0.3, 0.0, 0.0]), forward_steer)
+    assert np.allclose(back_steer, forward_steer) and np.allclose(back_speeds, -forward_speeds)
     # A standing wheel keeps its angle.
     _, kept = kinematics.wheel_states(np.zeros(3), np.full(4, 0.7))
     assert np.allclose(kept, 0.7)
@@ -251,9 +235,7 @@ def test_wheel_encoder_twist_in_world_exact_and_noisy():
 
 
 def test_wheel_radius_error_is_a_scale_bias():
-    kinematics = WheelKinematics(
-        ((0.22, 0.18), (0.22, -0.18), (-0.22, 0.18), (-0.22, -0.18)), 0.075
-    )
+    kinematics = WheelKinematics(((0.22, 0.18), (0.22, -0.18), (-0.22, 0.18), (-0.22, -0.18)), 0.075)
     config = WheelEncoderConfig(
         speed_noise=0,
         steer_noise=0,
@@ -283,6 +265,4 @@ def test_ft_offset_and_noise():
         truth.ft_offset, abs=4 * 0.02 / math.sqrt(len(values))
     )
     assert np.std(values[:, :3], axis=0) == pytest.approx([0.02] * 3, rel=0.15)
-    assert (
-        np.abs(truth.ft_offset[:3]).max() > 0.01
-    )  # an offset the controller has to tare
+    assert np.abs(truth.ft_offset[:3]).max() > 0.01  # an offset the controller has to tare

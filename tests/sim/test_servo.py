@@ -27,10 +27,7 @@ def make(**kwargs):
 
 def test_reference_is_delayed_by_the_configured_cycles():
     servo = make(delay_cycles=2, accel_limit=1000.0)
-    used = [
-        servo.set_reference(np.array([0.1, -0.2])) or servo.velocity.copy()
-        for _ in range(4)
-    ]
+    used = [servo.set_reference(np.array([0.1, -0.2])) or servo.velocity.copy() for _ in range(4)]
     assert np.allclose(used[0], 0.0) and np.allclose(used[1], 0.0)
     assert np.allclose(used[2], [0.1, -0.2]) and np.allclose(used[3], [0.1, -0.2])
 
@@ -44,10 +41,7 @@ def test_velocity_and_acceleration_limits():
     velocities = np.array(velocities)
     assert np.abs(np.diff(velocities, axis=0)).max() <= 50.0 * 0.004 + 1e-12
     assert np.allclose(velocities[0], [0.2, -0.2])
-    assert (
-        np.abs(velocities[:, 0]).max() <= 1.5 + 1e-12
-        and np.abs(velocities[:, 1]).max() <= 3.5 + 1e-12
-    )
+    assert np.abs(velocities[:, 0]).max() <= 1.5 + 1e-12 and np.abs(velocities[:, 1]).max() <= 3.5 + 1e-12
 
 
 def test_setpoint_stays_inside_joint_limits():
@@ -56,9 +50,7 @@ def test_setpoint_stays_inside_joint_limits():
         servo.set_reference(np.array([3.0, 3.0]))
         # The position setpoints of every substep (the controls less the velocity feed-forward).
         assert np.all(servo.rows - 0.1 * servo.velocity <= UPPER - 0.01 + 1e-12)
-    assert np.allclose(servo.setpoint, UPPER - 0.01) and np.allclose(
-        servo.velocity, 0.0
-    )
+    assert np.allclose(servo.setpoint, UPPER - 0.01) and np.allclose(servo.velocity, 0.0)
 
 
 def test_feed_forward_in_the_controls():
@@ -75,9 +67,7 @@ def test_non_finite_reference_is_taken_as_zero_and_counted():
 
 
 def test_arm_tracks_a_velocity_profile_with_small_lag():
-    robot = SimRobot(
-        SimConfig(path="none", initial_base_pose=(0.42, 0.22, 0.0)), seed=0
-    )
+    robot = SimRobot(SimConfig(path="none", initial_base_pose=(0.42, 0.22, 0.0)), seed=0)
     feedback = robot.start()
     q0 = feedback.q.copy()
     world = robot.world

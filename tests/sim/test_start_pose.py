@@ -51,9 +51,18 @@ def test_start_pose_without_a_path_offsets_the_initial_pose():
 @pytest.mark.parametrize(
     "kwargs, field",
     [
-        ({"x_range": (0.05, 0.2)}, r"start_pose\.x_range\[1\]: 0\.2 is not allowed; expected a number in \[-0\.1, 0\.1\] m"),
-        ({"y_range": (-0.2, 0.0)}, r"start_pose\.y_range\[0\]: -0\.2 is not allowed; expected a number in \[-0\.1, 0\.1\] m"),
-        ({"yaw_range": (0.1, -0.1)}, r"start_pose\.yaw_range\[1\]: -0\.1 is not allowed; expected at least start_pose\.yaw_range\[0\] = 0\.1"),
+        (
+            {"x_range": (0.05, 0.2)},
+            r"start_pose\.x_range\[1\]: 0\.2 is not allowed; expected a number in \[-0\.1, 0\.1\] m",
+        ),
+        (
+            {"y_range": (-0.2, 0.0)},
+            r"start_pose\.y_range\[0\]: -0\.2 is not allowed; expected a number in \[-0\.1, 0\.1\] m",
+        ),
+        (
+            {"yaw_range": (0.1, -0.1)},
+            r"start_pose\.yaw_range\[1\]: -0\.1 is not allowed; expected at least start_pose\.yaw_range\[0\] = 0\.1",
+        ),
         ({"x_range": (0.0,)}, r"start_pose\.x_range: expected a pair"),
     ],
 )
@@ -65,5 +74,8 @@ def test_bad_ranges_name_the_field_and_the_range(kwargs, field):
 def test_scenario_files_set_the_ranges():
     scenario = load_scenario(overrides=["sim.start_pose.x_range=[-0.01, 0.01]", "sim.start_pose.yaw_range=[0, 0]"])
     assert scenario.sim.start_pose.x_range == (-0.01, 0.01) and scenario.sim.start_pose.yaw_range == (0.0, 0.0)
-    with pytest.raises(ScenarioError, match=r"sim\.start_pose\.y_range\[1\]: 0\.5 is not allowed; expected a number in \[-0\.1, 0\.1\] m"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"sim\.start_pose\.y_range\[1\]: 0\.5 is not allowed; expected a number in \[-0\.1, 0\.1\] m",
+    ):
         load_scenario(overrides=["sim.start_pose.y_range=[0, 0.5]"])

@@ -30,11 +30,15 @@ def test_pseudoinverse_kernel_equals_its_numpy_definition():
         for function in (pseudoinverse_kernel, damped_pseudoinverse):
             qdot = np.zeros(n)
             scratch = (np.zeros((m, n)), np.zeros((m, m)), np.zeros((m, m)), np.zeros(m))
-            sigma, damping_squared = function(A, b, 1.0 / weights, qdot_0, use_qdot_0, threshold, 0.05, damping_diag, *scratch, qdot)
+            sigma, damping_squared = function(
+                A, b, 1.0 / weights, qdot_0, use_qdot_0, threshold, 0.05, damping_diag, *scratch, qdot
+            )
             results.append((sigma, damping_squared, qdot))
         (sigma, damping_squared, qdot), (sigma_np, damping_np, qdot_np) = results
         rel = 1e-13 * np.linalg.cond(A @ np.diag(1.0 / weights) @ A.T)  # the two round differently
-        assert sigma == pytest.approx(sigma_np, rel=rel) and damping_squared == pytest.approx(damping_np, rel=rel, abs=1e-15)
+        assert sigma == pytest.approx(sigma_np, rel=rel) and damping_squared == pytest.approx(
+            damping_np, rel=rel, abs=1e-15
+        )
         np.testing.assert_allclose(qdot, qdot_np, rtol=0, atol=rel * np.abs(qdot_np).max())
         damped += damping_squared > 0.0
     assert 10 < damped < 190  # both the plain and the damped solve were compared
@@ -52,11 +56,26 @@ def test_joint_limit_qp_kernel_equals_its_numpy_definition():
         for function in (joint_limit_qp_kernel, joint_limit_qp_data):
             lower, upper, f = np.r_[bounds[0], np.zeros(m)], np.r_[bounds[1], np.zeros(m)], np.full(n, np.nan)
             work = np.zeros(work_layout(m, n)[-1])
-            sigma, damping_squared, inside = function(np.array([weights, 1.0 / weights]), A, b, qdot_0, use_qdot_0, 0.05, 0.05, damping_diag, work, lower, upper, f)
-            results.append((sigma, damping_squared, inside, lower, upper, f, work[work_layout(m, n)[3]:]))
+            sigma, damping_squared, inside = function(
+                np.array([weights, 1.0 / weights]),
+                A,
+                b,
+                qdot_0,
+                use_qdot_0,
+                0.05,
+                0.05,
+                damping_diag,
+                work,
+                lower,
+                upper,
+                f,
+            )
+            results.append((sigma, damping_squared, inside, lower, upper, f, work[work_layout(m, n)[3] :]))
         kernel, numpy = results
         rel = 1e-13 * np.linalg.cond(A @ np.diag(1.0 / weights) @ A.T)
-        assert kernel[0] == pytest.approx(numpy[0], rel=rel) and kernel[1] == pytest.approx(numpy[1], rel=rel, abs=1e-15)
+        assert kernel[0] == pytest.approx(numpy[0], rel=rel) and kernel[1] == pytest.approx(
+            numpy[1], rel=rel, abs=1e-15
+        )
         assert kernel[2] == numpy[2]
         for got, expected in zip(kernel[3:6], numpy[3:6]):
             assert np.array_equal(got, expected)

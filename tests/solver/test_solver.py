@@ -57,7 +57,9 @@ def test_null_space_objectives_change_no_output(arm_fixed):
     chain = controller.chain
     q = ARM_HOME.copy()
     chain.update(chain.full_configuration(q, BASE_NOMINAL))
-    elbow_plane = PlaneClearance(chain, "elbow_l", "plate", point=[0, 0, 0.5], normal=[0, 0, 1], min_distance=0.3, gain=2.0)
+    elbow_plane = PlaneClearance(
+        chain, "elbow_l", "plate", point=[0, 0, 0.5], normal=[0, 0, 1], min_distance=0.3, gain=2.0
+    )
     redundant = PreferredJointValue(chain, "joint_7_l", value=0.0, gain=1.0)
     A, b = chain.A.copy(), np.array([0.02, -0.01, 0.03, 0.0, 0.1, 0.0])
     solver = WeightedPseudoInverse(np.ones(7))
@@ -75,7 +77,9 @@ def test_elbow_clearance_raises_the_elbow_distance_in_closed_loop(arm_fixed):
     chain = controller.chain
     q = ARM_HOME.copy()
     chain.update(chain.full_configuration(q, BASE_NOMINAL))
-    clearance = PlaneClearance(chain, "elbow_l", "plate", point=[0, 0, 0.5], normal=[0, 0, 1], min_distance=0.5, gain=20.0)
+    clearance = PlaneClearance(
+        chain, "elbow_l", "plate", point=[0, 0, 0.5], normal=[0, 0, 1], min_distance=0.5, gain=20.0
+    )
     controller.add_objective(clearance)
     y0 = chain.chi_f.copy()
     clearance.velocity()
@@ -128,11 +132,16 @@ def test_manipulability_gradient_equals_finite_differences(arm_fixed):
         base = BASE_NOMINAL + rng.normal(scale=[0.1, 0.1, 0.5])
         chain.update(chain.full_configuration(q, base))
         gradient = objective.velocity().copy()
-        assert objective.log_det == pytest.approx(_log_manipulability(chain, chain.full_configuration(q, base), 0.3), abs=1e-9)
+        assert objective.log_det == pytest.approx(
+            _log_manipulability(chain, chain.full_configuration(q, base), 0.3), abs=1e-9
+        )
         step = 1e-6
         finite = [
-            (_log_manipulability(chain, chain.full_configuration(q + step * e, base), 0.3)
-             - _log_manipulability(chain, chain.full_configuration(q - step * e, base), 0.3)) / (2 * step)
+            (
+                _log_manipulability(chain, chain.full_configuration(q + step * e, base), 0.3)
+                - _log_manipulability(chain, chain.full_configuration(q - step * e, base), 0.3)
+            )
+            / (2 * step)
             for e in np.eye(7)
         ]
         assert np.abs(gradient - finite).max() < 1e-6 * max(1.0, np.abs(finite).max())
@@ -170,7 +179,10 @@ def qp_for(robot, joints=ARM_JOINTS, weights=None):
     """A QP over ``joints`` and the robot's position (gain 10/s) and velocity limits of them."""
     index = robot.joint_indices(joints)
     weights = np.ones(len(joints)) if weights is None else weights
-    limits = [JointPositionLimit(robot.position_lower[index], robot.position_upper[index], gain=10.0), JointVelocityLimit(robot.velocity_limit[index])]
+    limits = [
+        JointPositionLimit(robot.position_lower[index], robot.position_upper[index], gain=10.0),
+        JointVelocityLimit(robot.velocity_limit[index]),
+    ]
     return JointLimitQP(weights), limits
 
 
@@ -226,7 +238,9 @@ def test_qp_equals_daqp_on_the_same_problem_inside_and_at_the_bounds(arm_fixed):
                 continue
             lower, upper = qp.bounds(ARM_HOME, limits)
             sense = np.r_[np.zeros(7, dtype=np.int32), np.full(6, 5, dtype=np.int32)]
-            reference, _, exitflag, _ = daqp.solve(np.diag(weights), -weights * qdot_0, A, np.r_[upper, b], np.r_[lower, b], sense)
+            reference, _, exitflag, _ = daqp.solve(
+                np.diag(weights), -weights * qdot_0, A, np.r_[upper, b], np.r_[lower, b], sense
+            )
             assert exitflag >= 0
             np.testing.assert_allclose(qdot, reference, atol=1e-9)
             solved[bool(qp.active.any())] += 1

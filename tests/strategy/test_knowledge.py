@@ -27,7 +27,9 @@ def test_the_pick_places_are_where_the_cans_stand(overrides):
 
 
 def test_bad_knowledge_names_the_field():
-    with pytest.raises(ScenarioError, match=r"knowledge.can_count: 0 is not allowed; expected a whole number in \[1, 6\]"):
+    with pytest.raises(
+        ScenarioError, match=r"knowledge.can_count: 0 is not allowed; expected a whole number in \[1, 6\]"
+    ):
         WorldKnowledge(can_count=0)
     with pytest.raises(ScenarioError, match=r"knowledge.can_height_range: \(0.2, 0.1\) must be \(least, most\)"):
         WorldKnowledge(can_height_range=(0.2, 0.1))

@@ -7,16 +7,28 @@ import pytest
 
 from mobitasc import cli
 from mobitasc.estimation.tracker import EstimatorTracker
-from mobitasc.experiments.scenario import load_scenario
 from mobitasc.experiments.episode import knowledge_of, run_episode
+from mobitasc.experiments.scenario import load_scenario
 from mobitasc.loop import cycle
+from mobitasc.sim import SimRobot
 from mobitasc.strategy.joint_goals import JointGoals
 from mobitasc.strategy.moves import MinJerk
 from mobitasc.strategy.pick_place import MIN_APPROACH_TIME, Phase, PickAndPlace
-from mobitasc.sim import SimRobot
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
-PAPER_ORDER = ["pick_approach", "pick_descend", "pick_lift", "transport", "approach", "contact_z", "contact_y", "contact_x", "release", "retract", "done"]
+PAPER_ORDER = [
+    "pick_approach",
+    "pick_descend",
+    "pick_lift",
+    "transport",
+    "approach",
+    "contact_z",
+    "contact_y",
+    "contact_x",
+    "release",
+    "retract",
+    "done",
+]
 
 
 class Started:
@@ -26,7 +38,9 @@ class Started:
         self.robot = robot = SimRobot(scenario.sim, seed=scenario.seed)
         self.dt = dt = scenario.sim.control_period
         self.machine = PickAndPlace(scenario.strategy, knowledge_of(scenario.sim.scene), robot.world.robot, dt)
-        self.tracker = EstimatorTracker(scenario.estimator, scenario.estimator_method, dt, scenario.strategy.pose_smoothing)
+        self.tracker = EstimatorTracker(
+            scenario.estimator, scenario.estimator_method, dt, scenario.strategy.pose_smoothing
+        )
         self.feedback = robot.start()
         self.machine.start(self.feedback)
 
@@ -76,8 +90,8 @@ def test_transitions_follow_the_force_thresholds(one_can_episode):
     # mean force over the search's first sliding_window = 0.3 s.
     assert log["fz"][entering_4] < -4.0 <= log["fz"][entering_4 - 1]
     for axis, start, end in (("fy", entering_4, entering_5), ("fx", entering_5, entering_6)):
-        elapsed = log["t"][start + 1:end + 1] - log["t"][start]  # at each cycle's decision
-        force = log[axis][start + 1:end + 1]
+        elapsed = log["t"][start + 1 : end + 1] - log["t"][start]  # at each cycle's decision
+        force = log[axis][start + 1 : end + 1]
         window = elapsed < 0.3 - 1e-6
         rise = np.abs(force - force[window].mean())
         assert rise[-1] > 2.0 - 0.01 and rise[~window][:-1].max() <= 2.0 + 0.01
@@ -106,7 +120,9 @@ def test_a_search_without_contact_ends_in_a_safe_hold_with_the_can():
     episode = Started(scenario)
     robot, machine = episode.robot, episode.machine
     hold_z = None
-    while episode.feedback.time < 30 and not (machine.phase == Phase.SAFE_HOLD and episode.feedback.time - machine.phase_start > 1.5):
+    while episode.feedback.time < 30 and not (
+        machine.phase == Phase.SAFE_HOLD and episode.feedback.time - machine.phase_start > 1.5
+    ):
         episode.step()
         if machine.phase == Phase.SAFE_HOLD and hold_z is None:
             hold_z = machine.last.y[2]
@@ -202,7 +218,7 @@ def test_the_return_goes_straight_to_above_the_next_can():
     metrics = run_episode(load_scenario(overrides=["cans.count=2", "time_limit=60"]))
     assert metrics["success"]
     names = [name for _, name in metrics["transitions"]]
-    assert names[names.index("return"):][:2] == ["return", "pick_descend"]
+    assert names[names.index("return") :][:2] == ["return", "pick_descend"]
     assert names.count("pick_approach") == 1
 
 
@@ -237,5 +253,3 @@ def test_a_move_the_arm_cannot_follow_slows_down():
     assert not machine.pick.solver.softened  # this pose is well inside the arm's reach
     episode.step()
     assert machine.move_speed == pytest.approx(0.1 + scenario.sim.control_period / 0.1)  # taking up real time
-
-

@@ -36,7 +36,9 @@ def finite_difference(robot, q, f1, f2, h=1e-6):
     return np.column_stack(columns)
 
 
-@pytest.mark.parametrize("arrangement,control_base", [("arm_fixed", False), ("arm_on_base", True), ("arm_on_base", False)])
+@pytest.mark.parametrize(
+    "arrangement,control_base", [("arm_fixed", False), ("arm_on_base", True), ("arm_on_base", False)]
+)
 def test_a_and_b_equal_finite_differences(request, arrangement, control_base):
     robot = request.getfixturevalue(arrangement)
     spec = shelf_corner_task(robot, control_base=control_base)
@@ -67,8 +69,10 @@ def test_loop_closure_holds_with_the_papers_matrices(arm_fixed):
     q = random_configuration(arm_fixed, rng)
     direction = rng.normal(size=arm_fixed.nq)
     h = 1e-6
-    chi_dot = (chi_f_reference(arm_fixed, q + h * direction, "plate_corner", "tcp_l")
-               - chi_f_reference(arm_fixed, q - h * direction, "plate_corner", "tcp_l")) / (2 * h)
+    chi_dot = (
+        chi_f_reference(arm_fixed, q + h * direction, "plate_corner", "tcp_l")
+        - chi_f_reference(arm_fixed, q - h * direction, "plate_corner", "tcp_l")
+    ) / (2 * h)
     chain.update(q)
     residual = chain.jq() @ direction[chain.controlled] + chain.jf() @ chi_dot + chain.ju() @ direction[chain.uncertain]
     assert np.abs(residual).max() < 1e-7

@@ -41,7 +41,10 @@ def test_any_solver_object_runs_and_the_string_builds_the_same(arm_fixed):
             calls.append((q.copy(), limits))
             return super().solve(A, b, q, qdot_0, limits)
 
-    custom, named = TaskController(spec, solver=Recording(spec.joint_weights, spec.output_weights)), TaskController(spec)
+    custom, named = (
+        TaskController(spec, solver=Recording(spec.joint_weights, spec.output_weights)),
+        TaskController(spec),
+    )
     assert isinstance(custom.solver, Solver) and isinstance(named.solver, Solver)
     q = ARM_HOME + 0.1
     np.testing.assert_array_equal(custom.step(q, BASE_NOMINAL).qdot, named.step(q, BASE_NOMINAL).qdot)

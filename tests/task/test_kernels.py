@@ -20,8 +20,15 @@ def test_feature_kernel_equals_its_numpy_definition(arm_on_base):
         rng = np.random.default_rng(0)
         for _ in range(20):
             chain.update(np.r_[BASE_NOMINAL + rng.normal(scale=0.3, size=3), ARM_HOME + rng.normal(scale=0.5, size=7)])
-            args = (chain._jacobian, chain._support_sign, pin.updateFramePlacement(chain.model, chain.data, chain.f1).homogeneous,
-                    pin.updateFramePlacement(chain.model, chain.data, chain.f2).homogeneous, chain._indices, chain.y.size, chain.A.shape[1])
+            args = (
+                chain._jacobian,
+                chain._support_sign,
+                pin.updateFramePlacement(chain.model, chain.data, chain.f1).homogeneous,
+                pin.updateFramePlacement(chain.model, chain.data, chain.f2).homogeneous,
+                chain._indices,
+                chain.y.size,
+                chain.A.shape[1],
+            )
             out, expected = np.full_like(chain._out, np.nan), np.full_like(chain._out, np.nan)
             assert feature_kernel(*args, out) and relative_features(*args, expected)
             np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-12)
@@ -31,7 +38,9 @@ def test_constraint_kernel_equals_its_numpy_definition():
     rng = np.random.default_rng(1)
     m = 6
     for _ in range(100):
-        params = np.c_[rng.uniform(0, 2, (m, 2)), rng.uniform(0, 50, (m, 2)), rng.uniform(0, 1, m), rng.normal(size=(m, 3))]
+        params = np.c_[
+            rng.uniform(0, 2, (m, 2)), rng.uniform(0, 50, (m, 2)), rng.uniform(0, 1, m), rng.normal(size=(m, 3))
+        ]
         params[rng.random(m) < 0.3, 0] = 0.0  # M = 0 rows (velocity, PI)
         y, force, rotational = rng.normal(scale=4.0, size=m), rng.normal(size=m), rng.random(m) < 0.5
         state = (rng.normal(size=m), rng.normal(size=m))  # yd_dot, integral
@@ -50,7 +59,11 @@ def test_track_kernel_equals_its_numpy_definition():
         if bad:
             rate[2] = np.nan
         got, expected = params.copy(), params.copy()
-        assert track_kernel(got, positional, reference, rate) == track_references(expected, positional, reference, rate) == (size == 6 and not bad)
+        assert (
+            track_kernel(got, positional, reference, rate)
+            == track_references(expected, positional, reference, rate)
+            == (size == 6 and not bad)
+        )
         assert np.array_equal(got, expected)
 
 
@@ -74,7 +87,9 @@ def test_objective_kernels_equal_their_numpy_definitions(arm_fixed):
         plane = pin.SE3.Random()
         local_normal, point, plane_point = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
         distance = plane_distance_kernel(plane.rotation, local_normal, point, plane_point, got[:3])
-        assert distance == pytest.approx(plane_distance(plane.rotation, local_normal, point, plane_point, expected[:3]), rel=1e-12, abs=1e-15)
+        assert distance == pytest.approx(
+            plane_distance(plane.rotation, local_normal, point, plane_point, expected[:3]), rel=1e-12, abs=1e-15
+        )
         np.testing.assert_allclose(got[:3], expected[:3], rtol=1e-12, atol=1e-15)
     chain = FeatureChain(shelf_corner_task(arm_fixed))
     objective = Manipulability(chain, "tcp_l")

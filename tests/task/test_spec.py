@@ -6,7 +6,14 @@ from mobitasc.task.presets import shelf_corner_task
 
 
 def spec(robot, **overrides):
-    fields = dict(o1="plate", f1="plate_corner", o2="link_7_l", f2="tcp_l", controlled_joints=ARM_JOINTS, uncertain_joints=BASE_JOINTS)
+    fields = dict(
+        o1="plate",
+        f1="plate_corner",
+        o2="link_7_l",
+        f2="tcp_l",
+        controlled_joints=ARM_JOINTS,
+        uncertain_joints=BASE_JOINTS,
+    )
     fields.update(overrides)
     return TaskSpec(robot, **fields)
 

@@ -179,8 +179,20 @@ class EkfCore:
         (r0, r1, r2), jacobian_t = self.model.residual(code, x, z)
         n0, n1, n2 = self.noise_variances[code]
         d2, applied = _update(
-            r0, r1, r2, jacobian_t, n0, n1, n2, self.gate if gate else math.inf,
-            x, P, self.pht, self.s, self._gain, self._nn,
+            r0,
+            r1,
+            r2,
+            jacobian_t,
+            n0,
+            n1,
+            n2,
+            self.gate if gate else math.inf,
+            x,
+            P,
+            self.pht,
+            self.s,
+            self._gain,
+            self._nn,
         )
         self.last_mahalanobis2 = d2
         return applied

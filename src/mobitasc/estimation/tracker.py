@@ -62,8 +62,15 @@ class EstimatorTracker:
     estimator starts from the frame alone and takes the readings that arrive from then on.
     """
 
-    def __init__(self, config: EstimatorConfig, method: str, dt: float, pose_smoothing: float,
-                 period: float = ESTIMATOR_PERIOD, catch_up: bool = False):
+    def __init__(
+        self,
+        config: EstimatorConfig,
+        method: str,
+        dt: float,
+        pose_smoothing: float,
+        period: float = ESTIMATOR_PERIOD,
+        catch_up: bool = False,
+    ):
         self.config, self.method, self.dt, self.period, self.catch_up = config, method, dt, period, catch_up
         self.gain = 1.0 if pose_smoothing <= 0 else min(1.0, dt / pose_smoothing)
         self.estimator: BaseEstimator | None = None
@@ -107,7 +114,9 @@ class EstimatorTracker:
             smooth_pose_step(self.chi_u, self.estimate, self.chi_u_dot, self.gain, self.dt)
 
     def _start(self, frame: Measurement, now: float) -> None:
-        self.estimator = BaseEstimator(self.config, self.method, initial_pose=tuple(frame.values), initial_time=frame.t_capture)
+        self.estimator = BaseEstimator(
+            self.config, self.method, initial_pose=tuple(frame.values), initial_time=frame.t_capture
+        )
         self.started_at = now
         self.chi_u[:] = frame.values
         self.estimate[:] = frame.values

@@ -72,6 +72,8 @@ from mobitasc.experiments.scenario import (
 from mobitasc.sim.faults import FAULT_KINDS
 
 DEFAULT_EPISODE = "mobitasc.experiments.episode:run_episode"
+
+
 # ----------------------------------------------------------------------------- seeds
 def episode_seed(root: int, index: int) -> int:
     """The seed of episode ``index``: ``SeedSequence(root).spawn(n)[index]`` as a plain integer.
@@ -139,7 +141,9 @@ def _check_resumable(out: pathlib.Path, scenario: Scenario, manifest: dict) -> N
         saved = json.loads(saved_manifest.read_text())
         for key in ("root_seed", "episode", "faults"):
             if saved.get(key) != manifest.get(key):
-                raise CampaignError(f"resume: {key} is {manifest.get(key)!r} but {saved_manifest} has {saved.get(key)!r}")
+                raise CampaignError(
+                    f"resume: {key} is {manifest.get(key)!r} but {saved_manifest} has {saved.get(key)!r}"
+                )
     saved_scenario = out / "scenario.yaml"
     if saved_scenario.exists():
         before = _flatten(to_dict(load_scenario(saved_scenario)))
@@ -180,7 +184,9 @@ def run_campaign(
     faults = tuple(faults)
     unknown = [kind for kind in faults if kind not in FAULT_KINDS]
     if unknown or len(set(faults)) != len(faults):
-        raise CampaignError(f"faults: {','.join(faults)!r} must name distinct kinds of {', '.join(FAULT_KINDS)} (or all)")
+        raise CampaignError(
+            f"faults: {','.join(faults)!r} must name distinct kinds of {', '.join(FAULT_KINDS)} (or all)"
+        )
     if episode is None:
         episode = resolve_episode(DEFAULT_EPISODE)
     root = scenario.seed if root_seed is None else root_seed
@@ -193,15 +199,19 @@ def run_campaign(
     if resume:
         _check_resumable(out, scenario, manifest)
     elif jsonl.exists() and jsonl.stat().st_size:
-        raise CampaignError(f"out: {out} already holds episodes.jsonl; "
-                            "pass --resume to continue it or choose another --out")
+        raise CampaignError(
+            f"out: {out} already holds episodes.jsonl; pass --resume to continue it or choose another --out"
+        )
     out.mkdir(parents=True, exist_ok=True)
     save_scenario(scenario, out / "scenario.yaml")
     (out / "campaign.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
     done = read_records(jsonl, repair=True) if resume else {}
-    tasks = [(i, _episode_scenario(scenario, episode_seed(root, i), faults[i % len(faults)] if faults else None))
-             for i in range(episodes) if i not in done]
+    tasks = [
+        (i, _episode_scenario(scenario, episode_seed(root, i), faults[i % len(faults)] if faults else None))
+        for i in range(episodes)
+        if i not in done
+    ]
     workers = workers or (None if backend == "ray" and address else default_workers())
     for name in THREAD_VARIABLES:
         os.environ.setdefault(name, "1")  # a user's own setting stays
@@ -215,8 +225,14 @@ def run_campaign(
     start = time.perf_counter()
     ran = 0
     successes = sum(bool(done[i].get("success")) for i in done if i < episodes)
-    bar = tqdm(total=episodes, initial=episodes - len(tasks), unit="ep", disable=not progress, file=sys.stderr,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=episodes,
+        initial=episodes - len(tasks),
+        unit="ep",
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
     # closing(): an interrupt must stop the workers now, not when the traceback is collected.
     with contextlib.closing(records), open(jsonl, "a") as handle, bar:
         if tasks:
@@ -235,17 +251,20 @@ def run_campaign(
 
     finished = [done[i] for i in range(episodes)]
     summary = summarize(finished, worst=worst)
-    summary.update({
-        "root_seed": root,
-        "episode": manifest["episode"],
-        "backend": backend,
-        "workers": workers,
-        "episodes_run": ran,
-        "wall_s": wall,
-        "episodes_per_minute": 60.0 * ran / wall if ran else None,
-        "rerun": f"mobitasc run {out / 'scenario.yaml'} --seed SEED" + (" --set faults.KIND.enabled=true" if faults else ""),
-        "finished": datetime.datetime.now().isoformat(timespec="seconds"),
-    })
+    summary.update(
+        {
+            "root_seed": root,
+            "episode": manifest["episode"],
+            "backend": backend,
+            "workers": workers,
+            "episodes_run": ran,
+            "wall_s": wall,
+            "episodes_per_minute": 60.0 * ran / wall if ran else None,
+            "rerun": f"mobitasc run {out / 'scenario.yaml'} --seed SEED"
+            + (" --set faults.KIND.enabled=true" if faults else ""),
+            "finished": datetime.datetime.now().isoformat(timespec="seconds"),
+        }
+    )
     (out / "summary.json").write_text(json.dumps(plain(summary), indent=2, allow_nan=False) + "\n")
     plot_summary(finished, summary, out / "distributions.png")
     return summary
@@ -267,7 +286,8 @@ class CampaignArgs:
     address: str | None = None
     """Ray cluster to join (e.g. auto or ray://host:10001); a local Ray starts without it."""
     overrides: Annotated[list[str], tyro.conf.arg(name="set"), tyro.conf.UseAppendAction] = dataclasses.field(
-        default_factory=list)
+        default_factory=list
+    )
     """Scenario override key.path=value (repeat --set for several)."""
     seed: int | None = None
     """Root of the episodes' seeds (default: the scenario's seed)."""
@@ -301,20 +321,36 @@ def main(argv: list[str] | None = None) -> int:
             resumed = args.resume and saved.exists()
             episode_text = json.loads(saved.read_text())["episode"] if resumed else DEFAULT_EPISODE
         if args.faults is not None:
-            faults = FAULT_KINDS if args.faults.strip() == "all" else tuple(k.strip() for k in args.faults.split(",") if k.strip())
+            faults = (
+                FAULT_KINDS
+                if args.faults.strip() == "all"
+                else tuple(k.strip() for k in args.faults.split(",") if k.strip())
+            )
         else:
             faults = tuple(json.loads(saved.read_text()).get("faults", ())) if args.resume and saved.exists() else ()
         scenario = load_scenario(scenario_path, args.overrides)
-        summary = run_campaign(scenario, args.episodes, out, episode=resolve_episode(episode_text),
-                               workers=args.workers, backend=args.backend, address=args.address,
-                               root_seed=args.seed, resume=args.resume, progress=args.progress, worst=args.worst,
-                               faults=faults)
+        summary = run_campaign(
+            scenario,
+            args.episodes,
+            out,
+            episode=resolve_episode(episode_text),
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            root_seed=args.seed,
+            resume=args.resume,
+            progress=args.progress,
+            worst=args.worst,
+            faults=faults,
+        )
     except (CampaignError, ScenarioError) as error:
         print(f"mobitasc campaign: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("mobitasc campaign: interrupted; the finished episodes are in episodes.jsonl, "
-              "--resume runs the rest", file=sys.stderr)
+        print(
+            "mobitasc campaign: interrupted; the finished episodes are in episodes.jsonl, --resume runs the rest",
+            file=sys.stderr,
+        )
         return 130
     print(format_summary(summary, out))
     return 0

@@ -34,8 +34,12 @@ def distribution(values: typing.Iterable) -> dict:
     data = np.array([v for v in values if v is not None and math.isfinite(v)], float)
     if data.size == 0:
         return {"count": 0}
-    out = {"count": int(data.size), "mean": float(data.mean()),
-           "std": float(data.std(ddof=1)) if data.size > 1 else 0.0, "min": float(data.min())}
+    out = {
+        "count": int(data.size),
+        "mean": float(data.mean()),
+        "std": float(data.std(ddof=1)) if data.size > 1 else 0.0,
+        "min": float(data.min()),
+    }
     out.update({f"p{q}": float(v) for q, v in zip(PERCENTILES, np.percentile(data, PERCENTILES))})
     out["max"] = float(data.max())
     return out
@@ -122,9 +126,15 @@ def summarize(records: list[dict], worst: int = 10) -> dict:
         "time_per_can_s": distribution(c.get("duration_s") for c in placed),
         "episode_wall_s": distribution(r.get("wall_s") for r in records),
         "worst_episodes": [
-            {"index": r["index"], "seed": r["seed"], "outcome": r.get("outcome"), "success": bool(r.get("success")),
-             "cans_placed": r.get("cans_placed"), "cans_total": r.get("cans_total"),
-             "max_placement_error_mm": max((e for e in _placement_errors(r) if e is not None), default=None)}
+            {
+                "index": r["index"],
+                "seed": r["seed"],
+                "outcome": r.get("outcome"),
+                "success": bool(r.get("success")),
+                "cans_placed": r.get("cans_placed"),
+                "cans_total": r.get("cans_total"),
+                "max_placement_error_mm": max((e for e in _placement_errors(r) if e is not None), default=None),
+            }
             for r in ranked
         ],
     }
@@ -159,8 +169,11 @@ def plot_summary(records: list[dict], summary: dict, path: pathlib.Path) -> None
     # Successes apart from the failures by outcome: an episode may end "ok" with a can not placed.
     bars = collections.Counter("all placed" if r.get("success") else _kind(r) for r in records)
     names = sorted(bars, key=lambda name: (name != "all placed", -bars[name]))
-    axes[3].bar(names, [bars[name] for name in names],
-                color=["tab:green" if name == "all placed" else "tab:red" for name in names])
+    axes[3].bar(
+        names,
+        [bars[name] for name in names],
+        color=["tab:green" if name == "all placed" else "tab:red" for name in names],
+    )
     axes[3].set_ylabel("episodes")
     axes[3].set_xlabel("every can placed (green); the others by outcome (red)")
     rate, interval = summary["success_rate"], summary["success_rate_ci95"]
@@ -186,12 +199,18 @@ def format_summary(summary: dict, out: pathlib.Path) -> str:
     for key, unit in (("placement_error_mm", "mm"), ("force_rms_error_n", "N"), ("time_per_can_s", "s")):
         d = summary[key]
         if d["count"]:
-            lines.append(f"{key:<20}median {d['p50']:.3g} {unit}, p95 {d['p95']:.3g} {unit}, max {d['max']:.3g} {unit}"
-                         f" ({d['count']} cans)")
-    lines.append(f"crashes, unsafe      {summary['crashes']}, {summary['unsafe']} episodes; cans lost {summary['cans_lost']}")
+            lines.append(
+                f"{key:<20}median {d['p50']:.3g} {unit}, p95 {d['p95']:.3g} {unit}, max {d['max']:.3g} {unit}"
+                f" ({d['count']} cans)"
+            )
+    lines.append(
+        f"crashes, unsafe      {summary['crashes']}, {summary['unsafe']} episodes; cans lost {summary['cans_lost']}"
+    )
     for kind, counts in summary["by_fault"].items():
-        lines.append(f"  {kind:<18}{counts['episodes']} episodes: crashes {counts['crashes']}, unsafe {counts['unsafe']}, "
-                     f"cans lost {counts['cans_lost']}, every can placed {counts['successes']}")
+        lines.append(
+            f"  {kind:<18}{counts['episodes']} episodes: crashes {counts['crashes']}, unsafe {counts['unsafe']}, "
+            f"cans lost {counts['cans_lost']}, every can placed {counts['successes']}"
+        )
     failed = [w for w in summary["worst_episodes"] if not w["success"]]
     if failed:
         lines.append("failed (seed)       " + ", ".join(f"{w['seed']} ({w['outcome']})" for w in failed[:5]))

@@ -25,6 +25,7 @@ Episode = typing.Callable[[Scenario], dict]
 class CampaignError(ScenarioError):
     """A campaign that cannot start or resume; the message names the option or file at fault."""
 
+
 # One episode per worker and one worker per CPU: threaded BLAS or numba pools inside the workers
 # would only fight over the same cores (idle BLAS threads spin). Read by the libraries when a worker
 # loads them, so they are set in this process's environment, which the workers inherit.
@@ -83,8 +84,13 @@ def run_one(episode: Episode, scenario: Scenario, index: int) -> dict:
         record.setdefault("wall_s", time.perf_counter() - start)
         return record
     except Exception as error:
-        return failure(index, scenario.seed, f"error: {type(error).__name__}: {error}",
-                       traceback.format_exc(), time.perf_counter() - start)
+        return failure(
+            index,
+            scenario.seed,
+            f"error: {type(error).__name__}: {error}",
+            traceback.format_exc(),
+            time.perf_counter() - start,
+        )
 
 
 def failure(index: int, seed: int, outcome: str, error: str, wall_s: float | None = None) -> dict:
@@ -137,8 +143,9 @@ def _pool_pass(episode: Episode, queue: collections.deque, workers: int):
                     broken.append(task)
                     continue
                 except Exception as error:
-                    record = failure(task[0], task[1].seed, f"error: {type(error).__name__}: {error}",
-                                     traceback.format_exc())
+                    record = failure(
+                        task[0], task[1].seed, f"error: {type(error).__name__}: {error}", traceback.format_exc()
+                    )
                 yield record
             if broken:
                 return sorted([*broken, *pending.values()], key=lambda t: t[0])
@@ -170,8 +177,9 @@ def ray_records(episode: Episode, tasks: list[Task], workers: int | None, addres
         raise CampaignError("backend: ray is not installed; pip install 'mobitasc[ray]'") from None
     started = not ray.is_initialized()
     if started:
-        ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False,
-                 log_to_driver=False)  # episodes' own output would tear the progress bar
+        ray.init(
+            address=address, num_cpus=None if address else workers, include_dashboard=False, log_to_driver=False
+        )  # episodes' own output would tear the progress bar
     try:
         # max_retries=0: a task whose worker dies is a crashed episode to record, not to repeat.
         remote = ray.remote(num_cpus=1, max_retries=0)(run_one)

@@ -135,14 +135,19 @@ def run(config: DemoConfig) -> dict:
             controller.constraints.set(name, PIConstraint(kp=10.0, ki=1.0, reference=value))
     out = config.out or pathlib.Path("runs") / f"demo-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     out.mkdir(parents=True, exist_ok=True)
-    steps = int(round(config.duration / config.dt))
+    steps = round(config.duration / config.dt)
     start = time.perf_counter()
     with open(out / "log.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["t", "base_x", "base_y", "base_yaw", "base_vx", "base_vy", "err_x", "err_y", "err_z"])
         tracking = _TrackingLog(steps, controller, reference, writer)
-        loop.run(KinematicRobot(ARM_HOME.copy(), config.dt), KnownPath(phase, speed_scale), HoldTask(controller),
-                 lambda record, feedback: tracking.count == steps, tracking)
+        loop.run(
+            KinematicRobot(ARM_HOME.copy(), config.dt),
+            KnownPath(phase, speed_scale),
+            HoldTask(controller),
+            lambda record, feedback: tracking.count == steps,
+            tracking,
+        )
     wall = time.perf_counter() - start
     rows = tracking.rows
     settled = rows[rows[:, 0] >= config.settle_time]

@@ -35,32 +35,64 @@ import tyro
 from numba import njit
 
 from mobitasc.estimation.tracker import EstimatorTracker
+from mobitasc.experiments.metrics import force_metrics, judge_cans
+from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
 from mobitasc.interface import Command, Feedback, RobotInterface
+from mobitasc.io.egm.faults import LinkFaultInjector
 from mobitasc.io.egm.process import EgmRobotProcess
 from mobitasc.io.logs.bag import McapLogWriter
 from mobitasc.io.logs.run_log import RunLog
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
-from mobitasc.experiments.metrics import force_metrics, judge_cans
-from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
+from mobitasc.sim import SimRobot
+from mobitasc.sim.world import Truth
 from mobitasc.strategy.knowledge import WorldKnowledge
 from mobitasc.strategy.pick_place import CanRecord, Phase, PickAndPlace
-from mobitasc.sim import SimRobot
-from mobitasc.io.egm.faults import LinkFaultInjector
-from mobitasc.sim.world import Truth
 
 log = logging.getLogger(__name__)
 
 LOG_COLUMNS = (
-    "t", "paper_state", "phase", "can", "fx", "fy", "fz", "true_fx", "true_fy", "true_fz",
-    "yd_x", "yd_y", "yd_z", "base_x", "base_y", "base_yaw", "base_vx", "base_vy", "est_vx", "est_vy",
-    "tcp_x", "tcp_y", "tcp_z",
+    "t",
+    "paper_state",
+    "phase",
+    "can",
+    "fx",
+    "fy",
+    "fz",
+    "true_fx",
+    "true_fy",
+    "true_fz",
+    "yd_x",
+    "yd_y",
+    "yd_z",
+    "base_x",
+    "base_y",
+    "base_yaw",
+    "base_vx",
+    "base_vy",
+    "est_vx",
+    "est_vy",
+    "tcp_x",
+    "tcp_y",
+    "tcp_z",
 )
 # What the controller decided each cycle, and what the simulator's truth was then (LOG_COLUMNS
 # holds both, joined by the control cycle).
 CONTROL_COLUMNS = ("t", "paper_state", "phase", "can", "fx", "fy", "fz", "yd_x", "yd_y", "yd_z", "est_vx", "est_vy")
-TRUTH_COLUMNS = ("t", "true_fx", "true_fy", "true_fz", "base_x", "base_y", "base_yaw", "base_vx", "base_vy",
-                 "tcp_x", "tcp_y", "tcp_z")
+TRUTH_COLUMNS = (
+    "t",
+    "true_fx",
+    "true_fy",
+    "true_fz",
+    "base_x",
+    "base_y",
+    "base_yaw",
+    "base_vx",
+    "base_vy",
+    "tcp_x",
+    "tcp_y",
+    "tcp_z",
+)
 LINKS = ("inproc", "egm")
 ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its end
 BAG = "rosbag"  # the MCAP log's directory in the output directory
@@ -87,8 +119,12 @@ def knowledge_of(scene) -> WorldKnowledge:
     """What the controller is told of the stand and the cans: the scene's settings, not its draws."""
     cans, stand = scene.cans, scene.stand
     return WorldKnowledge(
-        stand_center=tuple(stand.center), stand_top=stand.top, can_count=cans.count, can_spacing=cans.spacing,
-        can_radius_range=tuple(cans.radius_range), can_height_range=tuple(cans.height_range),
+        stand_center=tuple(stand.center),
+        stand_top=stand.top,
+        can_count=cans.count,
+        can_spacing=cans.spacing,
+        can_radius_range=tuple(cans.radius_range),
+        can_height_range=tuple(cans.height_range),
     )
 
 
@@ -199,8 +235,16 @@ class ControlLog:
             self.rows = np.concatenate([self.rows, np.empty_like(self.rows)])
         if record.phase is not self._phase:  # looked up once per state (an Enum hashes in Python)
             self._phase, self._phase_index = record.phase, _PHASE_INDEX[record.phase]
-        _control_row(self.rows[self.count], feedback.time, record.paper_state, self._phase_index, record.can,
-                     record.contact_force, record.yd_dot, record.chi_u_dot)
+        _control_row(
+            self.rows[self.count],
+            feedback.time,
+            record.paper_state,
+            self._phase_index,
+            record.can,
+            record.contact_force,
+            record.yd_dot,
+            record.chi_u_dot,
+        )
         self.count += 1
 
 
@@ -237,15 +281,21 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
     if link == "egm":
         # Spawned first: the robot process builds its world while this one builds the strategy.
         faults = LinkFaultInjector(scenario.sim.faults, scenario.seed) if scenario.sim.faults.link() else None
-        robot = EgmRobotProcess(functools.partial(TruthRecorder, scenario), control_period=period,
-                                feedback_watchdog=FEEDBACK_WATCHDOG_CYCLES * period, faults=faults)
+        robot = EgmRobotProcess(
+            functools.partial(TruthRecorder, scenario),
+            control_period=period,
+            feedback_watchdog=FEEDBACK_WATCHDOG_CYCLES * period,
+            faults=faults,
+        )
         description = load_arrangement(scenario.sim.arrangement)
     else:
         robot = TruthRecorder(scenario)
         description = robot.world.robot
     try:
         machine = PickAndPlace(scenario.strategy, knowledge_of(scenario.sim.scene), description, period)
-        tracker = EstimatorTracker(scenario.estimator, scenario.estimator_method, period, scenario.strategy.pose_smoothing)
+        tracker = EstimatorTracker(
+            scenario.estimator, scenario.estimator_method, period, scenario.strategy.pose_smoothing
+        )
     except BaseException:
         if link == "egm":
             robot.finish()
@@ -291,11 +341,15 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         elif ending.error:
             outcome += f" (robot side: {ending.error_line})"
         extra["egm"] = {
-            "link": dataclasses.asdict(ending.link_stats), "server": ending.server_stats,
-            "robot_exitcode": ending.exitcode, "robot_error": ending.error,
+            "link": dataclasses.asdict(ending.link_stats),
+            "server": ending.server_stats,
+            "robot_exitcode": ending.exitcode,
+            "robot_error": ending.error,
         }
         server = ending.server_stats or {}
-        extra["egm_datagrams_lost"] = {key: server.get(key) for key in ("lost_to_controller", "lost_to_robot", "side_lost")}
+        extra["egm_datagrams_lost"] = {
+            key: server.get(key) for key in ("lost_to_controller", "lost_to_robot", "side_lost")
+        }
         extra["watchdog_fires"] = ending.link_stats.watchdog_fires
     table = _log_table(control_log.rows[: control_log.count], truth, period)
     if truth is None:
@@ -342,6 +396,7 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
 
 # --- the command ---------------------------------------------------------------------------
 
+
 @dataclasses.dataclass
 class RunArguments:
     """Run the pick-and-place scenario in the simulated world and write its results."""
@@ -364,14 +419,23 @@ class RunArguments:
 def print_summary(metrics: dict) -> None:
     print(f"{'can':>3} {'placed':>6} {'error mm':>9} {'F rms N':>8} {'F peak N':>9} {'time s':>7}  failure")
     for can in metrics["cans"]:
-        def number(key, digits=2):
-            value = can.get(key)
-            return "-" if value is None else f"{value:.{digits}f}"
-        print(f"{can['can']:>3} {str(can['placed']):>6} {number('placement_error_mm'):>9} {number('force_rms_error_n'):>8} "
-              f"{number('peak_force_n'):>9} {number('duration_s', 1):>7}  {can['failure'] or ''}")
+        error, rms, peak, duration = (
+            "-" if can.get(key) is None else f"{can[key]:.{digits}f}"
+            for key, digits in (
+                ("placement_error_mm", 2),
+                ("force_rms_error_n", 2),
+                ("peak_force_n", 2),
+                ("duration_s", 1),
+            )
+        )
+        print(
+            f"{can['can']:>3} {can['placed']!s:>6} {error:>9} {rms:>8} {peak:>9} {duration:>7}  {can['failure'] or ''}"
+        )
     placed = "?" if metrics["cans_placed"] is None else metrics["cans_placed"]  # no truth from a lost robot
-    print(f"placed {placed} of {metrics['cans_total']} cans; outcome: {metrics['outcome']}; "
-          f"{metrics['sim_time_s']:.1f} s simulated in {metrics['wall_s']:.1f} s")
+    print(
+        f"placed {placed} of {metrics['cans_total']} cans; outcome: {metrics['outcome']}; "
+        f"{metrics['sim_time_s']:.1f} s simulated in {metrics['wall_s']:.1f} s"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

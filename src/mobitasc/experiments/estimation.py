@@ -32,16 +32,16 @@ from typing import Annotated
 import numpy as np
 import tyro
 
+from mobitasc import loop
 from mobitasc.estimation import OOSM_METHODS
 from mobitasc.estimation.tracker import EstimatorTracker
-from mobitasc.interface import Feedback
-from mobitasc import loop
 from mobitasc.experiments.scenario import (
     Scenario,
     ScenarioError,
     load_scenario,
     save_scenario,
 )
+from mobitasc.interface import Feedback
 from mobitasc.sim import SimRobot
 from mobitasc.sim.paths import ShuttlePath
 from mobitasc.strategy.hold import HoldTask
@@ -355,7 +355,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{method:<18} {values['rms_error_mm']:8.2f} {values['max_error_mm']:8.2f} "
             f"{values['rms_base_position_error_mm']:16.2f} {values['rms_base_velocity_error_mm_s']:18.2f}"
         )
-    print(f"camera delay {1000 * metrics['camera_delay_s']:.0f} ms, {metrics['cruise_samples']} cruise samples per method")
+    print(
+        f"camera delay {1000 * metrics['camera_delay_s']:.0f} ms, {metrics['cruise_samples']} cruise samples per method"
+    )
     print(f"results in {metrics['out']}")
     return 0
 

@@ -15,7 +15,15 @@ def _shade_states(axis, t: np.ndarray, state: np.ndarray) -> None:
     ends = np.r_[edges, len(t) - 1]
     for a, b in zip(starts, ends):
         axis.axvspan(t[a], t[b], color=STATE_COLOURS.get(int(state[a]), "white"), lw=0)
-        axis.text(0.5 * (t[a] + t[b]), 1.0, str(int(state[a])), transform=axis.get_xaxis_transform(), ha="center", va="bottom", fontsize=7)
+        axis.text(
+            0.5 * (t[a] + t[b]),
+            1.0,
+            str(int(state[a])),
+            transform=axis.get_xaxis_transform(),
+            ha="center",
+            va="bottom",
+            fontsize=7,
+        )
 
 
 def plot_episode(table: np.ndarray, columns, transitions, strategy, out: pathlib.Path) -> None:
@@ -37,7 +45,11 @@ def plot_episode(table: np.ndarray, columns, transitions, strategy, out: pathlib
     t, state = column("t"), column("paper_state")
     fig, axis = plt.subplots(figsize=(10, 4))
     _shade_states(axis, t, state)
-    for name, label, colour in (("fx", "x-force", "tab:blue"), ("fy", "y-force", "tab:green"), ("fz", "z-force", "tab:red")):
+    for name, label, colour in (
+        ("fx", "x-force", "tab:blue"),
+        ("fy", "y-force", "tab:green"),
+        ("fz", "z-force", "tab:red"),
+    ):
         axis.plot(t, column(name), label=label, color=colour, lw=1)
     axis.axhline(strategy.contact_force_z, color="tab:red", ls=":", lw=0.8)
     axis.axhline(strategy.force_reference_z, color="tab:red", ls="--", lw=0.8)

@@ -28,24 +28,36 @@ def judge_cans(truth, records: list[CanRecord], plate_inner: float) -> list[dict
         axis_z = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
         tilt = math.acos(min(1.0, max(-1.0, float(corner[:3, 2] @ axis_z))))
         on_plate = abs(centre[2] - height / 2) < 0.005
-        inside = (radius - TOUCH_TOLERANCE <= centre[0] <= plate_inner - radius + TOUCH_TOLERANCE
-                  and radius - TOUCH_TOLERANCE <= centre[1] <= plate_inner - radius + TOUCH_TOLERANCE)
+        inside = (
+            radius - TOUCH_TOLERANCE <= centre[0] <= plate_inner - radius + TOUCH_TOLERANCE
+            and radius - TOUCH_TOLERANCE <= centre[1] <= plate_inner - radius + TOUCH_TOLERANCE
+        )
         touches_x_wall = centre[0] - radius < TOUCH_TOLERANCE
         if order == 0:
             touches_y = centre[1] - radius < TOUCH_TOLERANCE
             ideal_y = radius
         else:
             previous = records[order - 1].index
-            gap = np.linalg.norm(centre[:2] - _in_frame(corner, truth.can_positions[previous])[:2]) - radius - truth.can_radii[previous]
+            gap = (
+                np.linalg.norm(centre[:2] - _in_frame(corner, truth.can_positions[previous])[:2])
+                - radius
+                - truth.can_radii[previous]
+            )
             touches_y = gap < TOUCH_TOLERANCE
             ideal_y += truth.can_radii[previous] + radius
         released = record.release_time is not None and truth.held_can != k
         placed = bool(released and on_plate and inside and tilt < UPRIGHT_TOLERANCE and touches_x_wall and touches_y)
-        results.append({
-            "can": k, "placed": placed, "radius_m": float(radius), "height_m": float(height),
-            "placement_error_mm": float(1000 * np.linalg.norm(centre[:2] - [radius, ideal_y])),
-            "tilt_deg": math.degrees(tilt), "failure": record.failure,
-        })
+        results.append(
+            {
+                "can": k,
+                "placed": placed,
+                "radius_m": float(radius),
+                "height_m": float(height),
+                "placement_error_mm": float(1000 * np.linalg.norm(centre[:2] - [radius, ideal_y])),
+                "tilt_deg": math.degrees(tilt),
+                "failure": record.failure,
+            }
+        )
     return results
 
 

@@ -39,7 +39,9 @@ class Robot:
     def joint_index(self, name: str) -> int:
         """Index of a joint in ``q``."""
         if not self.model.existJointName(name):
-            raise RobotModelError(f"unknown joint {name!r} in robot {self.name!r}; joints: {', '.join(self.joint_names)}")
+            raise RobotModelError(
+                f"unknown joint {name!r} in robot {self.name!r}; joints: {', '.join(self.joint_names)}"
+            )
         return self.model.joints[self.model.getJointId(name)].idx_q
 
     def joint_indices(self, names) -> np.ndarray:

@@ -279,7 +279,11 @@ def encoder_kernel(v, direction, steer, radii, settings, pinv, draws, row):
     noise, then the angles'; settings: nominal radius, speed noise and step, steer noise and step.
     """
     radius, speed_noise, speed_step, steer_noise, steer_step = (
-        settings[0], settings[1], settings[2], settings[3], settings[4]
+        settings[0],
+        settings[1],
+        settings[2],
+        settings[3],
+        settings[4],
     )
     n = steer.size
     measured = np.empty(2 * n)

@@ -52,20 +52,15 @@ class BaseDriveConfig:
     def __post_init__(self):
         check_fields(self, "base", SimConfigError)
         if len(self.wheel_positions) < 2:
-            raise SimConfigError(
-                f"base.wheel_positions: need at least 2 wheels, got {len(self.wheel_positions)}"
-            )
+            raise SimConfigError(f"base.wheel_positions: need at least 2 wheels, got {len(self.wheel_positions)}")
         for i, (x, y) in enumerate(self.wheel_positions):
             for axis, value in enumerate((x, y)):
                 if not _WHEEL_XY.contains(value):
-                    raise SimConfigError(f"base.wheel_positions[{i}][{axis}]: {value!r} is not allowed; expected {_WHEEL_XY.allowed()}")
-        if (
-            np.linalg.matrix_rank(wheel_matrix(np.array(self.wheel_positions, float)))
-            < 3
-        ):
-            raise SimConfigError(
-                "base.wheel_positions: the wheels must not all coincide (the twist is not observable)"
-            )
+                    raise SimConfigError(
+                        f"base.wheel_positions[{i}][{axis}]: {value!r} is not allowed; expected {_WHEEL_XY.allowed()}"
+                    )
+        if np.linalg.matrix_rank(wheel_matrix(np.array(self.wheel_positions, float))) < 3:
+            raise SimConfigError("base.wheel_positions: the wheels must not all coincide (the twist is not observable)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,9 +83,7 @@ class StartPoseConfig:
 
     def draw(self, rng: np.random.Generator) -> np.ndarray:
         """One episode's offset (x, y, yaw)."""
-        return np.array(
-            [rng.uniform(*r) for r in (self.x_range, self.y_range, self.yaw_range)]
-        )
+        return np.array([rng.uniform(*r) for r in (self.x_range, self.y_range, self.yaw_range)])
 
 
 def wheel_matrix(positions: np.ndarray) -> np.ndarray:
@@ -115,9 +108,7 @@ class WheelKinematics:
         """(n, 2) body-frame velocities of the wheel contact points."""
         return (self.matrix @ twist).reshape(-1, 2)
 
-    def wheel_states(
-        self, twist: np.ndarray, previous_steer: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def wheel_states(self, twist: np.ndarray, previous_steer: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed wheel speeds (rad/s) and steering angles (rad) for a body twist.
 
         A steering motor turns the short way: of the two angles that give the contact velocity
@@ -128,11 +119,7 @@ class WheelKinematics:
         speed = np.hypot(v[:, 0], v[:, 1]) / self.radius
         angle = np.where(speed > 1e-12, np.arctan2(v[:, 1], v[:, 0]), previous_steer)
         # The angle nearest the previous one, modulo pi: turn at most 90 degrees, reverse the wheel instead.
-        steer = (
-            previous_steer
-            + np.remainder(angle - previous_steer + 0.5 * np.pi, np.pi)
-            - 0.5 * np.pi
-        )
+        steer = previous_steer + np.remainder(angle - previous_steer + 0.5 * np.pi, np.pi) - 0.5 * np.pi
         return np.where(np.cos(steer - angle) >= 0.0, speed, -speed), steer
 
     def twist_from_wheels(
@@ -227,13 +214,9 @@ class BaseDrive:
         ey = self.target[1] - (-sn * vx + cs * vy)
         inv_tau = 1.0 / max(c.time_constant, self.dt)
         # Never overshoot the target within one step.
-        bx, by = self._clip_norm(
-            ex * inv_tau, ey * inv_tau, math.hypot(ex, ey) / self.dt
-        )
+        bx, by = self._clip_norm(ex * inv_tau, ey * inv_tau, math.hypot(ex, ey) / self.dt)
         # World acceleration: the body-frame change turned into the world, plus w x v.
-        ax, ay = self._clip_norm(
-            cs * bx - sn * by - w * vy, sn * bx + cs * by + w * vx, c.accel_limit
-        )
+        ax, ay = self._clip_norm(cs * bx - sn * by - w * vy, sn * bx + cs * by + w * vx, c.accel_limit)
         alpha = (self.target[2] - w) * inv_tau
         limit = min(c.yaw_accel_limit, abs(self.target[2] - w) / self.dt)
         state[2, 0], state[2, 1], state[2, 2] = ax, ay, min(max(alpha, -limit), limit)

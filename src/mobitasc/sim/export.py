@@ -28,14 +28,10 @@ def write_truth(path: str | pathlib.Path, rows) -> int:
     return count
 
 
-def export_episode(
-    world, directory: str | pathlib.Path
-) -> tuple[pathlib.Path, pathlib.Path]:
+def export_episode(world, directory: str | pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
     """Write a recording world's LOG.csv and TRUTH.csv into ``directory``; returns both paths."""
     if not world.config.record:
-        raise SimConfigError(
-            "record: the world was created with record=False and kept no log to export"
-        )
+        raise SimConfigError("record: the world was created with record=False and kept no log to export")
     directory = pathlib.Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     log, truth = directory / "LOG.csv", directory / "TRUTH.csv"

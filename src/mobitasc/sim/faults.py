@@ -139,7 +139,9 @@ class NonFinite(FaultConfig):
         super().__post_init__()
         unknown = [s for s in self.sensors if s not in SENSORS]
         if unknown or not self.sensors:
-            raise SimConfigError(f"faults.{self.KIND}.sensors: {list(self.sensors)!r} must name some of {', '.join(SENSORS)}")
+            raise SimConfigError(
+                f"faults.{self.KIND}.sensors: {list(self.sensors)!r} must name some of {', '.join(SENSORS)}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,7 +186,9 @@ class LinkFault(FaultConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.direction not in LINK_DIRECTIONS:
-            raise SimConfigError(f"faults.{self.KIND}.direction: {self.direction!r} is not one of {', '.join(LINK_DIRECTIONS)}")
+            raise SimConfigError(
+                f"faults.{self.KIND}.direction: {self.direction!r} is not one of {', '.join(LINK_DIRECTIONS)}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,17 +237,25 @@ class FaultsConfig:
         """These settings with ``kind`` switched on and every other kind off."""
         if kind not in FAULT_KINDS:
             raise SimConfigError(f"faults: {kind!r} is not one of {', '.join(FAULT_KINDS)}")
-        return FaultsConfig(**{
-            f.name: dataclasses.replace(getattr(self, f.name), enabled=f.name == kind) for f in dataclasses.fields(self)
-        })
+        return FaultsConfig(
+            **{
+                f.name: dataclasses.replace(getattr(self, f.name), enabled=f.name == kind)
+                for f in dataclasses.fields(self)
+            }
+        )
 
 
 FAULT_KINDS = tuple(f.name for f in dataclasses.fields(FaultsConfig))
 LINK_KINDS = ("egm_packet_loss", "egm_outage")
 _NON_FINITE = (math.nan, math.inf, -math.inf)
 # The sensor each measurement fault acts on (non_finite: those its config lists).
-_SENSOR_OF = {"camera_dropout": "camera", "camera_late": "camera", "imu_bias_jump": "imu", "encoder_slip": "wheel",
-              "ft_spike": "ft"}
+_SENSOR_OF = {
+    "camera_dropout": "camera",
+    "camera_late": "camera",
+    "imu_bias_jump": "imu",
+    "encoder_slip": "wheel",
+    "ft_spike": "ft",
+}
 
 
 class FaultInjector:
@@ -320,7 +332,8 @@ class FaultInjector:
             pairs = d.contact.geom[: d.ncon]
             can = world.scene.can_geom[world.held_can]
             touching = ((pairs[:, 0] == can) & np.isin(pairs[:, 1], self._plate_geoms)) | (
-                (pairs[:, 1] == can) & np.isin(pairs[:, 0], self._plate_geoms))
+                (pairs[:, 1] == can) & np.isin(pairs[:, 0], self._plate_geoms)
+            )
             if touching.any():
                 self.contact_time = world.time
         for fault in self.active:

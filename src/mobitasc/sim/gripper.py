@@ -32,10 +32,16 @@ _RELPOSE_FROM_QPOS0 = 11
 class GripperConfig:
     """The vacuum gripper: it grips a can whose top face is at the cup, and lets go when overloaded."""
 
-    holding_force_limit: float = bounded(15.0, 0.0, 500.0, "N", "the weld lets go above this constraint force", low_open=True)
-    capture_distance: float = bounded(0.005, 0.0, 0.05, "m", "cup lip to the can's top face (either side)", low_open=True)
+    holding_force_limit: float = bounded(
+        15.0, 0.0, 500.0, "N", "the weld lets go above this constraint force", low_open=True
+    )
+    capture_distance: float = bounded(
+        0.005, 0.0, 0.05, "m", "cup lip to the can's top face (either side)", low_open=True
+    )
     capture_offset: float = bounded(0.012, 0.0, 0.05, "m", "TCP to the can's axis", low_open=True)
-    capture_angle: float = bounded(0.2, 0.0, 1.5, "rad", "between the tool axis and the can's downward axis", low_open=True)
+    capture_angle: float = bounded(
+        0.2, 0.0, 1.5, "rad", "between the tool axis and the can's downward axis", low_open=True
+    )
 
     def __post_init__(self):
         check_fields(self, "gripper", SimConfigError)
@@ -125,8 +131,15 @@ class VacuumGripper:
     def can_at_cup(self) -> int | None:
         """The first can whose top face is at the cup (the capture limits), None for none."""
         scene = self.scene
-        index = _can_at_cup(self._xpos, self._xmat, scene.tcp_body, scene.tool_body, self._can_bodies, self._half_heights,
-                            self._capture_limits)
+        index = _can_at_cup(
+            self._xpos,
+            self._xmat,
+            scene.tcp_body,
+            scene.tool_body,
+            self._can_bodies,
+            self._half_heights,
+            self._capture_limits,
+        )
         return None if index < 0 else index
 
     def _release(self, why: str, time: float) -> None:

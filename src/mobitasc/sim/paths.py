@@ -76,9 +76,7 @@ class BasePath:
         return out
 
 
-def path_extremes(
-    path: BasePath, t_end: float, dt: float = 0.005
-) -> tuple[float, float, float, float]:
+def path_extremes(path: BasePath, t_end: float, dt: float = 0.005) -> tuple[float, float, float, float]:
     """Largest linear speed, linear acceleration, yaw rate and yaw acceleration on [0, t_end] (sampled)."""
     out = np.empty((3, 3))
     peaks = np.zeros(4)
@@ -123,9 +121,7 @@ class FigureEight(BasePath):
     def __init__(self, config: FigureEightConfig = FigureEightConfig()):
         self.config = config
         self._omega = 2 * math.pi / config.period
-        speed, accel, _, _ = path_extremes(
-            self, config.start_time + config.ramp_time + config.period
-        )
+        speed, accel, _, _ = path_extremes(self, config.start_time + config.ramp_time + config.period)
         if speed > config.speed_limit:
             raise SimConfigError(
                 f"figure_eight.period: {config.period} s gives {speed:.3f} m/s, above speed_limit "
@@ -174,7 +170,9 @@ class RandomPathConfig:
     yaw: float = bounded(0.0, -math.pi, math.pi, "rad", "starting heading")
     yaw_amplitude: float = bounded(0.05, 0.0, 0.5, "rad", "largest yaw excursion")
     terms: int = bounded(4, 1, 12, "", "sinusoids per coordinate")
-    frequency_range: tuple[float, float] = bounded((0.1, 0.5), 0.0, 2.0, "Hz", "(min, max) of the drawn frequencies", low_open=True)
+    frequency_range: tuple[float, float] = bounded(
+        (0.1, 0.5), 0.0, 2.0, "Hz", "(min, max) of the drawn frequencies", low_open=True
+    )
     start_time: float = bounded(0.0, 0.0, 3600.0, "s", "the base rests before")
     ramp_time: float = bounded(2.0, 0.0, 60.0, "s", "easing in", low_open=True)
     speed_limit: float = bounded(0.2, 0.0, 0.6, "m/s", "the amplitudes are scaled under it", low_open=True)
@@ -195,12 +193,7 @@ class RandomSmoothPath(BasePath):
         weights = rng.uniform(0.2, 1.0, size=(3, n))
         weights /= weights.sum(axis=1, keepdims=True)
         # Each coordinate is A sum_i wt_i (sin(w_i g + phi_i) - sin(phi_i)): its excursion is at most 2 A.
-        amplitude = (
-            np.array(
-                [0.5 * config.radius, 0.5 * config.radius, 0.5 * config.yaw_amplitude]
-            )[:, None]
-            * weights
-        )
+        amplitude = np.array([0.5 * config.radius, 0.5 * config.radius, 0.5 * config.yaw_amplitude])[:, None] * weights
         # g' <= 1 and g'' <= pi / (2 ramp): bounds of speed and acceleration for every t.
         ddg_max = math.pi / (2 * config.ramp_time)
         speed = np.sum(amplitude * self._w, axis=1)
@@ -214,9 +207,9 @@ class RandomSmoothPath(BasePath):
         amplitude[:2] *= scale_xy
         amplitude[2] *= scale_yaw
         self._amp = amplitude
-        self._offset = np.array(
-            [config.center[0], config.center[1], config.yaw]
-        ) - np.sum(amplitude * np.sin(self._phase), axis=1)
+        self._offset = np.array([config.center[0], config.center[1], config.yaw]) - np.sum(
+            amplitude * np.sin(self._phase), axis=1
+        )
         # state() runs every physics step on a dozen terms, where numpy's per-call overhead costs
         # several times the arithmetic: one kernel call on (w, phase, A, A w, A w^2) per coordinate.
         aw = amplitude * self._w
@@ -228,9 +221,7 @@ class RandomSmoothPath(BasePath):
 
     def shifted_state(self, t: float, shift: np.ndarray, out: np.ndarray) -> np.ndarray:
         c = self.config
-        _random_path_state(
-            t, c.start_time, c.ramp_time, self._offset, self._terms, shift, out
-        )
+        _random_path_state(t, c.start_time, c.ramp_time, self._offset, self._terms, shift, out)
         return out
 
 
@@ -249,8 +240,10 @@ class CirclePath(BasePath):
         rate: float = 0.5,
         phase: float = 0.0,
     ):
-        for key, value, allowed in (("circle.radius", radius, Range(0.0, 5.0, "m", low_open=True)),
-                                    ("circle.rate", rate, Range(-2.0, 2.0, "rad/s"))):
+        for key, value, allowed in (
+            ("circle.radius", radius, Range(0.0, 5.0, "m", low_open=True)),
+            ("circle.rate", rate, Range(-2.0, 2.0, "rad/s")),
+        ):
             if not allowed.contains(value):
                 raise SimConfigError(f"{key}: {value!r} is not allowed; expected {allowed.allowed()}")
         self.center, self.radius, self.rate, self.phase = (
@@ -274,9 +267,7 @@ class CirclePath(BasePath):
         return out
 
 
-def _sin2_blend(
-    u: float, duration: float, v0: float, peak: float
-) -> tuple[float, float, float]:
+def _sin2_blend(u: float, duration: float, v0: float, peak: float) -> tuple[float, float, float]:
     """Displacement, velocity and acceleration at u s into a blend of acceleration peak sin^2(pi u / duration).
 
     The acceleration rises from and returns to zero (finite jerk), and the blend changes the
@@ -284,12 +275,7 @@ def _sin2_blend(
     """
     phase = 2 * math.pi * u / duration
     return (
-        v0 * u
-        + peak
-        * (
-            0.25 * u * u
-            - duration * duration * (1 - math.cos(phase)) / (8 * math.pi**2)
-        ),
+        v0 * u + peak * (0.25 * u * u - duration * duration * (1 - math.cos(phase)) / (8 * math.pi**2)),
         v0 + peak * (0.5 * u - duration * math.sin(phase) / (4 * math.pi)),
         peak * math.sin(0.5 * phase) ** 2,
     )
@@ -366,9 +352,7 @@ class ShuttlePath(BasePath):
                 return start + velocity * u, velocity, 0.0
             u -= self.cruise_time
             if u < self.turn_time:
-                s, ds, dds = _sin2_blend(
-                    u, self.turn_time, velocity, -math.copysign(a, velocity)
-                )
+                s, ds, dds = _sin2_blend(u, self.turn_time, velocity, -math.copysign(a, velocity))
                 return -start + s, ds, dds
             u -= self.turn_time
         # Reached only when u rounds to the period: the next cycle's start.

@@ -95,9 +95,7 @@ class SafetyMonitor:
 
     def observe(self, world) -> None:
         d = world.data
-        self.joint_limit_hits += _joint_limit_hits(
-            d.qpos, self._q_address, self._lower, self._upper, self._at_limit
-        )
+        self.joint_limit_hits += _joint_limit_hits(d.qpos, self._q_address, self._lower, self._upper, self._at_limit)
         n = d.ncon
         if not n:
             return
@@ -130,9 +128,11 @@ class SafetyMonitor:
             if truth.held_can == k:
                 continue
             local = corner[:3, :3].T @ (position - corner[:3, 3])
-            on_plate = (-ON_PLATE_MARGIN <= local[0] <= inner + ON_PLATE_MARGIN
-                        and -ON_PLATE_MARGIN <= local[1] <= inner + ON_PLATE_MARGIN
-                        and 0.0 <= local[2] <= can.height)
+            on_plate = (
+                -ON_PLATE_MARGIN <= local[0] <= inner + ON_PLATE_MARGIN
+                and -ON_PLATE_MARGIN <= local[1] <= inner + ON_PLATE_MARGIN
+                and 0.0 <= local[2] <= can.height
+            )
             on_stand = np.linalg.norm(position - can.position) < STAND_TOLERANCE
             if not (on_plate or on_stand):
                 lost.append(k)

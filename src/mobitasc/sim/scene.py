@@ -51,7 +51,9 @@ class CanConfig:
     radius_range: tuple[float, float] = bounded((0.030, 0.040), 0.02, 0.05, "m", "(min, max) of the drawn radius")
     height_range: tuple[float, float] = bounded((0.09, 0.13), 0.05, 0.20, "m", "(min, max) of the drawn height")
     mass: float = bounded(0.35, 0.0, 2.0, "kg", "each can", low_open=True)
-    spacing: float = bounded(0.09, 0.0, 1.0, "m", "between can axes along x, at least twice the largest radius plus 5 mm", low_open=True)
+    spacing: float = bounded(
+        0.09, 0.0, 1.0, "m", "between can axes along x, at least twice the largest radius plus 5 mm", low_open=True
+    )
     friction: float = bounded(0.8, 0.0, 2.0, "", "sliding friction coefficient", low_open=True)
 
     def __post_init__(self):
@@ -60,7 +62,10 @@ class CanConfig:
         check_pair("cans.height_range", self.height_range)
         closest = 2 * self.radius_range[1] + 0.005
         if self.spacing < closest:
-            raise SimConfigError(f"cans.spacing: {self.spacing!r} is not allowed; expected at least {closest:g} m (twice the largest radius plus 5 mm)")
+            raise SimConfigError(
+                f"cans.spacing: {self.spacing!r} is not allowed; expected at least {closest:g} m (twice the largest radius plus 5 mm)"
+            )
+
 
 @dataclasses.dataclass(frozen=True)
 class StandConfig:
@@ -78,6 +83,7 @@ class StandConfig:
 
     def __post_init__(self):
         check_fields(self, "stand", SimConfigError)
+
 
 @dataclasses.dataclass(frozen=True)
 class SceneConfig:
@@ -185,9 +191,7 @@ def _add_urdf_geometry(body, link, bits) -> None:
             geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
             geom.size = [float(shape.get("radius")), 0.0, 0.0]
         else:
-            raise SimConfigError(
-                f"link {link.get('name')!r}: collision geometry {shape.tag!r} is not supported"
-            )
+            raise SimConfigError(f"link {link.get('name')!r}: collision geometry {shape.tag!r} is not supported")
         geom.contype, geom.conaffinity = bits
         # Collision geometry has no mass of its own: the URDF inertial is the link's mass.
         geom.mass = 0.0
@@ -203,9 +207,7 @@ def _set_inertial(body, link) -> None:
     body.mass = float(inertial.find("mass").get("value"))
     body.ipos = pos
     body.iquat = quat
-    body.fullinertia = [
-        float(i.get(k, "0")) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
-    ]
+    body.fullinertia = [float(i.get(k, "0")) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")]
 
 
 def _descendants(children: dict[str, list], root: str) -> set[str]:
@@ -217,9 +219,7 @@ def _descendants(children: dict[str, list], root: str) -> set[str]:
     return out
 
 
-def draw_cans(
-    config: SceneConfig, rng: np.random.Generator, stand_origin: np.ndarray
-) -> tuple[CanSpec, ...]:
+def draw_cans(config: SceneConfig, rng: np.random.Generator, stand_origin: np.ndarray) -> tuple[CanSpec, ...]:
     """Can sizes for the episode and their places in a row along x on the stand top."""
     cans = []
     count = config.cans.count
@@ -239,17 +239,13 @@ def draw_cans(
     return tuple(cans)
 
 
-def build_scene(
-    robot: Robot, arrangement: str, config: SceneConfig, rng: np.random.Generator
-) -> Scene:
+def build_scene(robot: Robot, arrangement: str, config: SceneConfig, rng: np.random.Generator) -> Scene:
     """Compile the scene of ``robot`` (a loaded arrangement) with cans drawn from ``rng``."""
     root = ET.fromstring(robot.urdf)
     links = {link.get("name"): link for link in root.findall("link")}
     children: dict[str, list] = {}
     for joint in root.findall("joint"):
-        children.setdefault(joint.find("parent").get("link"), []).append(
-            (joint, joint.find("child").get("link"))
-        )
+        children.setdefault(joint.find("parent").get("link"), []).append((joint, joint.find("child").get("link")))
     arm_links = _descendants(children, ARM_ROOT) - {ARM_ROOT}
 
     spec = mujoco.MjSpec()
@@ -278,15 +274,8 @@ def build_scene(
             if kind in ("revolute", "prismatic", "continuous"):
                 axis = joint.find("axis")
                 mj_joint = body.add_joint(name=joint.get("name"))
-                mj_joint.type = (
-                    mujoco.mjtJoint.mjJNT_SLIDE
-                    if kind == "prismatic"
-                    else mujoco.mjtJoint.mjJNT_HINGE
-                )
-                mj_joint.axis = [
-                    float(v)
-                    for v in (axis.get("xyz") if axis is not None else "1 0 0").split()
-                ]
+                mj_joint.type = mujoco.mjtJoint.mjJNT_SLIDE if kind == "prismatic" else mujoco.mjtJoint.mjJNT_HINGE
+                mj_joint.axis = [float(v) for v in (axis.get("xyz") if axis is not None else "1 0 0").split()]
                 limit = joint.find("limit")
                 is_base = joint.get("name") in BASE_JOINTS
                 if limit is not None and kind != "continuous" and not is_base:
@@ -297,13 +286,9 @@ def build_scene(
                     ]
                 else:
                     mj_joint.limited = mujoco.mjtLimited.mjLIMITED_FALSE
-                mj_joint.armature = (
-                    config.base_armature if is_base else config.arm_armature
-                )
+                mj_joint.armature = config.base_armature if is_base else config.arm_armature
             elif kind != "fixed":
-                raise SimConfigError(
-                    f"joint {joint.get('name')!r}: type {kind!r} is not supported"
-                )
+                raise SimConfigError(f"joint {joint.get('name')!r}: type {kind!r} is not supported")
             in_arm = child in arm_links
             if in_arm:
                 # ABB's servo compensates gravity with its own model: the links weigh nothing to it.
@@ -316,9 +301,7 @@ def build_scene(
     floor_height = float(robot.frame_pose(q0, "odom").translation[2])
     arm_mount = robot.frame_pose(q0, ARM_ROOT).translation.copy()
 
-    floor = spec.worldbody.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5.0, 5.0, 0.1]
-    )
+    floor = spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5.0, 5.0, 0.1])
     floor.pos = [0.0, 0.0, floor_height]
     floor.contype, floor.conaffinity = ENV_BITS
 
@@ -344,12 +327,8 @@ def build_scene(
     shelf_mount = spec.body("shelf_mount")
     if shelf_mount.parent.name == "world":
         # The shelf stands in the world (arm_on_base): a column carries it from the floor.
-        mount_z = (
-            float(robot.frame_pose(q0, "shelf_mount").translation[2]) - floor_height
-        )
-        column = spec.worldbody.add_geom(
-            name="shelf_stand", type=mujoco.mjtGeom.mjGEOM_BOX
-        )
+        mount_z = float(robot.frame_pose(q0, "shelf_mount").translation[2]) - floor_height
+        column = spec.worldbody.add_geom(name="shelf_stand", type=mujoco.mjtGeom.mjGEOM_BOX)
         mount_xy = robot.frame_pose(q0, "shelf_mount").translation[:2]
         column.size = [0.1, 0.1, 0.5 * mount_z]
         column.pos = [mount_xy[0], mount_xy[1], floor_height + 0.5 * mount_z]
@@ -376,9 +355,7 @@ def build_scene(
         weld.data[0:3] = 0.0
 
     for name in ARM_JOINTS:
-        actuator = spec.add_actuator(
-            name=f"servo_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
-        )
+        actuator = spec.add_actuator(name=f"servo_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         actuator.set_to_position(kp=config.arm_kp, kv=config.arm_kv)
 
     model = spec.compile()
@@ -396,10 +373,7 @@ def build_scene(
         link_body={name: model.body(name).id for name in links if name != "world"},
         can_body=tuple(model.body(f"can_{i}").id for i in range(len(cans))),
         can_geom=tuple(model.geom(f"can_{i}").id for i in range(len(cans))),
-        can_qpos=tuple(
-            int(model.jnt_qposadr[model.joint(f"can_{i}_free").id])
-            for i in range(len(cans))
-        ),
+        can_qpos=tuple(int(model.jnt_qposadr[model.joint(f"can_{i}_free").id]) for i in range(len(cans))),
         can_weld=tuple(model.equality(f"grip_{i}").id for i in range(len(cans))),
         plate_body=model.body(PLATE_BODY).id,
         ft_site=model.site(FT_SITE).id,
@@ -415,11 +389,7 @@ class _Ids:
         self.model = model
 
     def qpos(self, names) -> np.ndarray:
-        return np.array(
-            [self.model.jnt_qposadr[self.model.joint(n).id] for n in names], dtype=int
-        )
+        return np.array([self.model.jnt_qposadr[self.model.joint(n).id] for n in names], dtype=int)
 
     def dof(self, names) -> np.ndarray:
-        return np.array(
-            [self.model.jnt_dofadr[self.model.joint(n).id] for n in names], dtype=int
-        )
+        return np.array([self.model.jnt_dofadr[self.model.joint(n).id] for n in names], dtype=int)

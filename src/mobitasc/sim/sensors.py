@@ -131,11 +131,16 @@ class WheelEncoderConfig:
     speed_noise: float = bounded(0.01, 0.0, 1.0, "rad/s", "wheel speed noise std")
     steer_noise: float = bounded(0.002, 0.0, 0.2, "rad", "steering angle noise std")
     counts_per_rev: int = bounded(8192, 0, 1e7, "", "drive encoder counts per wheel revolution (0: no quantization)")
-    steer_counts_per_rev: int = bounded(16384, 0, 1e7, "", "steering encoder counts per revolution (0: no quantization)")
-    radius_error: float = bounded(0.002, 0.0, 0.1, "", "relative std of each wheel's true radius against the nominal (a scale bias)")
+    steer_counts_per_rev: int = bounded(
+        16384, 0, 1e7, "", "steering encoder counts per revolution (0: no quantization)"
+    )
+    radius_error: float = bounded(
+        0.002, 0.0, 0.1, "", "relative std of each wheel's true radius against the nominal (a scale bias)"
+    )
 
     def __post_init__(self):
         check_fields(self, "wheel", SimConfigError)
+
 
 @dataclasses.dataclass(frozen=True)
 class CameraConfig:
@@ -202,9 +207,7 @@ class Imu:
 
     def __init__(self, config: ImuConfig, mount_xy):
         self.config = config
-        self.mount = np.array(
-            mount_xy, float
-        )  # IMU position in the base frame, m (x, y)
+        self.mount = np.array(mount_xy, float)  # IMU position in the base frame, m (x, y)
         self.period = 1.0 / config.rate
         self.bias = np.zeros(3)  # (ax, ay, wz) bias now
         self.next_time = 0.0
@@ -222,8 +225,7 @@ class Imu:
         self._params = np.array(
             [
                 [c.accel_noise, c.accel_noise, c.gyro_noise],
-                np.array([c.accel_bias_walk, c.accel_bias_walk, c.gyro_bias_walk])
-                * math.sqrt(self.period),
+                np.array([c.accel_bias_walk, c.accel_bias_walk, c.gyro_bias_walk]) * math.sqrt(self.period),
             ]
         )
         self._draws = _DrawBlock(rng, 6)
@@ -258,18 +260,14 @@ class WheelEncoder:
         speed_step = 2 * math.pi / c.counts_per_rev * c.rate if c.counts_per_rev else 0.0
         steer_step = 2 * math.pi / c.steer_counts_per_rev if c.steer_counts_per_rev else 0.0
         # For the kernel: the nominal radius, then each noise and its quantization step (0: none).
-        self._settings = np.array(
-            [kinematics.radius, c.speed_noise, speed_step, c.steer_noise, steer_step]
-        )
+        self._settings = np.array([kinematics.radius, c.speed_noise, speed_step, c.steer_noise, steer_step])
         self.next_time = 0.0
 
     def reset(self, rng: np.random.Generator) -> None:
         self.rng = rng
         n = len(self.steer)
         self.steer[:] = 0.0
-        self.radii[:] = self.kinematics.radius * (
-            1.0 + self.config.radius_error * rng.standard_normal(n)
-        )
+        self.radii[:] = self.kinematics.radius * (1.0 + self.config.radius_error * rng.standard_normal(n))
         # A sample's draws: the speeds' noise, then the steering angles'.
         self._draws = _DrawBlock(rng, 2 * n)
         self.next_time = 0.0
@@ -296,9 +294,7 @@ class Camera:
 
     def __init__(self, config: CameraConfig, marker_xy):
         self.config = config
-        self.marker = np.array(
-            marker_xy, float
-        )  # marker position in the base frame, m (x, y)
+        self.marker = np.array(marker_xy, float)  # marker position in the base frame, m (x, y)
         self.period = 1.0 / config.rate
         self.bias = np.zeros(3)
         self.delay = 0.0
@@ -307,9 +303,7 @@ class Camera:
     def reset(self, rng: np.random.Generator) -> None:
         c = self.config
         self.rng = rng
-        self.delay = float(
-            rng.uniform(*c.delay_range)
-        )  # this episode's processing delay
+        self.delay = float(rng.uniform(*c.delay_range))  # this episode's processing delay
         self.bias[:] = rng.standard_normal(3) * (
             c.position_bias,
             c.position_bias,
@@ -317,9 +311,7 @@ class Camera:
         )
         self._noise = np.array([c.position_noise, c.position_noise, c.yaw_noise])
         self._last_arrival = -math.inf
-        self.next_time = float(
-            rng.uniform(0.0, self.period)
-        )  # frames are not in phase with the robot clock
+        self.next_time = float(rng.uniform(0.0, self.period))  # frames are not in phase with the robot clock
         self.dropped = 0
 
     def true_values(self, state: np.ndarray) -> np.ndarray:
@@ -348,9 +340,7 @@ class Camera:
         # The vision pipeline processes frames in order: a frame never overtakes the previous one.
         arrival = max(t + delay, self._last_arrival)
         self._last_arrival = arrival
-        return Measurement(
-            "camera", t, arrival, self.true_values(state) + self.bias + noise
-        )
+        return Measurement("camera", t, arrival, self.true_values(state) + self.bias + noise)
 
 
 class ForceTorque:
@@ -365,9 +355,7 @@ class ForceTorque:
     def reset(self, rng: np.random.Generator) -> None:
         c = self.config
         self.rng = rng
-        self.offset[:] = rng.standard_normal(6) * np.repeat(
-            (c.force_offset, c.torque_offset), 3
-        )
+        self.offset[:] = rng.standard_normal(6) * np.repeat((c.force_offset, c.torque_offset), 3)
         self._params[1] = np.repeat((c.force_noise, c.torque_noise), 3)
         self._params[2] = np.repeat((c.force_resolution, c.torque_resolution), 3)
         self._draws = _DrawBlock(rng, 6)

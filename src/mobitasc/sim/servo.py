@@ -57,7 +57,9 @@ class ServoConfig:
     """Joint servo behaviour; the stiffness and damping are the scene's ``arm_kp`` / ``arm_kv``."""
 
     accel_limit: float = bounded(20.0, 0.0, 1000.0, "rad/s^2", "per joint, on the velocity reference", low_open=True)
-    velocity_scale: float = bounded(1.0, 0.0, 1.0, "", "fraction of the description's joint velocity limits", low_open=True)
+    velocity_scale: float = bounded(
+        1.0, 0.0, 1.0, "", "fraction of the description's joint velocity limits", low_open=True
+    )
     delay_cycles: int = bounded(1, 0, 25, "periods", "control periods between a reference and its use", integer=True)
     limit_margin: float = bounded(0.005, 0.0, 0.2, "rad", "setpoints stay this far inside the joint limits")
 
@@ -98,9 +100,7 @@ class JointServo:
         self._fractions = np.arange(1, substeps + 1, dtype=float) / substeps
         self.setpoint = np.zeros(self.n)
         self.velocity = np.zeros(self.n)  # the reference in use, after delay and limits
-        self.rows = np.zeros(
-            (substeps, self.n)
-        )  # ctrl for each physics substep of the period
+        self.rows = np.zeros((substeps, self.n))  # ctrl for each physics substep of the period
         self._queue = np.zeros((config.delay_cycles, self.n))
         self._head = 0
 
@@ -115,9 +115,7 @@ class JointServo:
         """Take the reference for the coming period; returns how many entries were not finite (used as 0)."""
         ref = np.array(qdot_ref, dtype=float)
         if ref.shape != (self.n,):
-            raise SimConfigError(
-                f"qdot: expected {self.n} joint velocities, got shape {ref.shape}"
-            )
+            raise SimConfigError(f"qdot: expected {self.n} joint velocities, got shape {ref.shape}")
         # One kernel call: numpy's dispatch on 7-vectors cost several times the arithmetic.
         bad, self._head = _servo_period(
             ref,

@@ -56,8 +56,16 @@ class StepInputs:
     def write(self, state: np.ndarray, substep: int) -> None:
         """The inputs of a physics step: the base state, the servo's controls of ``substep``, the base force."""
         _step_inputs(
-            state, self._qpos, self._qvel, self._base_acc, self._base_qpos, self._base_dof,
-            self._ctrl_array, self._ctrl, self._servo_rows, substep,
+            state,
+            self._qpos,
+            self._qvel,
+            self._base_acc,
+            self._base_qpos,
+            self._base_dof,
+            self._ctrl_array,
+            self._ctrl,
+            self._servo_rows,
+            substep,
         )
         # M and the bias are the previous step's.
         mujoco.mj_mulM(self.model, self.data, self._mass_acc, self._base_acc)

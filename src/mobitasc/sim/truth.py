@@ -110,5 +110,12 @@ class TruthReader:
 
     def log_row(self, out: np.ndarray) -> np.ndarray:
         world = self.world
-        return log_row_step(out, world.time, world.true_wrench, world.drive.state, self._tcp_position,
-                            self._corner_position, self._corner_rot_t)
+        return log_row_step(
+            out,
+            world.time,
+            world.true_wrench,
+            world.drive.state,
+            self._tcp_position,
+            self._corner_position,
+            self._corner_rot_t,
+        )

@@ -11,4 +11,6 @@ def check_pair(key: str, pair) -> None:
     if len(pair) != 2:
         raise SimConfigError(f"{key}: expected a pair (min, max), got {pair!r}")
     if pair[1] < pair[0]:
-        raise SimConfigError(f"{key}[1]: {pair[1]!r} is not allowed; expected at least {key}[0] = {pair[0]!r} (min, max)")
+        raise SimConfigError(
+            f"{key}[1]: {pair[1]!r} is not allowed; expected at least {key}[0] = {pair[0]!r} (min, max)"
+        )

@@ -101,9 +101,7 @@ class SimWorld:
         robot, scene = self.robot, self.scene
         arm = robot.joint_indices(ARM_JOINTS)
         home = np.array(config.arm_home, float)
-        for name, value, lo, hi in zip(
-            ARM_JOINTS, home, robot.position_lower[arm], robot.position_upper[arm]
-        ):
+        for name, value, lo, hi in zip(ARM_JOINTS, home, robot.position_lower[arm], robot.position_upper[arm]):
             allowed = Range(lo, hi, "rad")
             if not allowed.contains(value):
                 raise SimConfigError(f"arm_home[{name}]: {value!r} is not allowed; expected {allowed.allowed()}")
@@ -295,10 +293,7 @@ class SimWorld:
     def _check_physics(self) -> None:
         numbers = self._warning_number
         if _any_greater(numbers, self._warnings):
-            names = [
-                mujoco.mjtWarning(i).name
-                for i in np.flatnonzero(numbers > self._warnings)
-            ]
+            names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(numbers > self._warnings)]
             self.faults.append((self.time, f"MuJoCo warning {', '.join(names)}"))
             self._warnings = numbers.copy()
 
@@ -310,9 +305,7 @@ class SimWorld:
         a spatial force at the subtree's centre of mass in world axes) of the last physics step.
         """
         mujoco.mj_rnePostConstraint(self.model, self.data)
-        return plate_wrench_step(
-            self._plate_cfrc, self._plate_com, self._ft_origin, self._ft_rot_t, np.empty(6)
-        )
+        return plate_wrench_step(self._plate_cfrc, self._plate_com, self._ft_origin, self._ft_rot_t, np.empty(6))
 
     def _read_ft(self, t_capture: float) -> None:
         wrench = self.plate_wrench()
@@ -334,9 +327,7 @@ class SimWorld:
         """The robot description's q (Pinocchio order) for the current MuJoCo state."""
         q = self.robot.neutral()
         q[self.robot.joint_indices(ARM_JOINTS)] = self.data.qpos[self._aq]
-        q[self.robot.joint_indices(("base_x", "base_y", "base_yaw"))] = (
-            self.drive.state[0]
-        )
+        q[self.robot.joint_indices(("base_x", "base_y", "base_yaw"))] = self.drive.state[0]
         return q
 
     def feedback(self, measurements: list[Measurement]) -> Feedback:
@@ -376,8 +367,7 @@ class SimRobot(RobotInterface):
         for _ in range(max(1, round(timeout / self.control_period))):
             world.advance(halt)
             moving = (
-                np.abs(world.drive.state[1]).max() > 1e-6
-                or np.abs(world.data.qvel[world.scene.arm_dof]).max() > 1e-4
+                np.abs(world.drive.state[1]).max() > 1e-6 or np.abs(world.data.qvel[world.scene.arm_dof]).max() > 1e-4
             )
             if not moving:
                 break

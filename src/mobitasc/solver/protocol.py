@@ -21,6 +21,13 @@ class Solver(Protocol):
 
     softened: bool
 
-    def solve(self, A: np.ndarray, b: np.ndarray, q: np.ndarray, qdot_0: np.ndarray | None = None, limits: Sequence | None = None) -> np.ndarray:
+    def solve(
+        self,
+        A: np.ndarray,
+        b: np.ndarray,
+        q: np.ndarray,
+        qdot_0: np.ndarray | None = None,
+        limits: Sequence | None = None,
+    ) -> np.ndarray:
         """qdot (the solver's buffer: copy to keep) for outputs A (m x n), b (m), at joint positions q (n)."""
         ...

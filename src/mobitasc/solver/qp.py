@@ -74,7 +74,13 @@ def work_layout(m: int, n: int) -> tuple[int, int, int, int, int]:
 
 def _work_views(work, m, n):
     gram, cholesky, rhs, qdot, end = work_layout(m, n)
-    return work[:gram].reshape((m, n)), work[gram:cholesky].reshape((m, m)), work[cholesky:rhs].reshape((m, m)), work[rhs:qdot], work[qdot:end]
+    return (
+        work[:gram].reshape((m, n)),
+        work[gram:cholesky].reshape((m, m)),
+        work[cholesky:rhs].reshape((m, m)),
+        work[rhs:qdot],
+        work[qdot:end],
+    )
 
 
 def joint_limit_qp_data(weights, A, b, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, work, lower, upper, f):
@@ -92,7 +98,21 @@ def joint_limit_qp_data(weights, A, b, qdot_0, use_qdot_0, threshold, max_dampin
     lower[n:], upper[n:] = b, b
     f[:] = -weights[_W] * qdot_0 if use_qdot_0 else 0.0
     aw, gram, cholesky, rhs, qdot = _work_views(work, m, n)
-    sigma, damping_squared = damped_pseudoinverse(A, b, weights[_W_INVERSE], qdot_0, use_qdot_0, threshold, max_damping, damping_diag, aw, gram, cholesky, rhs, qdot)
+    sigma, damping_squared = damped_pseudoinverse(
+        A,
+        b,
+        weights[_W_INVERSE],
+        qdot_0,
+        use_qdot_0,
+        threshold,
+        max_damping,
+        damping_diag,
+        aw,
+        gram,
+        cholesky,
+        rhs,
+        qdot,
+    )
     tolerance = bound_tolerance(joint_upper)
     inside = sigma > 0.0 and bool(np.all((joint_lower + tolerance < qdot) & (qdot < joint_upper - tolerance)))
     return sigma, damping_squared, inside
@@ -109,7 +129,9 @@ _bound_tolerance_kernel = compiled(bound_tolerance)
 _work_layout_kernel = compiled(work_layout)
 
 
-def _joint_limit_qp_loops(weights, A, b, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, work, lower, upper, f):
+def _joint_limit_qp_loops(
+    weights, A, b, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, work, lower, upper, f
+):
     """joint_limit_qp_data in scalar loops, one compiled call."""
     m, n = A.shape
     for i in range(n):
@@ -125,9 +147,19 @@ def _joint_limit_qp_loops(weights, A, b, qdot_0, use_qdot_0, threshold, max_damp
     gram_start, cholesky_start, rhs_start, qdot_start, end = _work_layout_kernel(m, n)
     qdot = work[qdot_start:end]
     sigma, damping_squared = pseudoinverse_kernel(
-        A, b, weights[_W_INVERSE], qdot_0, use_qdot_0, threshold, max_damping, damping_diag,
-        work[:gram_start].reshape((m, n)), work[gram_start:cholesky_start].reshape((m, m)),
-        work[cholesky_start:rhs_start].reshape((m, m)), work[rhs_start:qdot_start], qdot,
+        A,
+        b,
+        weights[_W_INVERSE],
+        qdot_0,
+        use_qdot_0,
+        threshold,
+        max_damping,
+        damping_diag,
+        work[:gram_start].reshape((m, n)),
+        work[gram_start:cholesky_start].reshape((m, m)),
+        work[cholesky_start:rhs_start].reshape((m, m)),
+        work[rhs_start:qdot_start],
+        qdot,
     )
     inside = sigma > 0.0
     for i in range(n):
@@ -210,21 +242,35 @@ class JointLimitQP:
         intersect_bounds(limits, q, lower, upper)
         return np.minimum(lower, upper), np.maximum(upper, lower)
 
-    def solve(self, A: np.ndarray, b: np.ndarray, q: np.ndarray, qdot_0: np.ndarray | None = None, limits=None) -> np.ndarray:
+    def solve(
+        self, A: np.ndarray, b: np.ndarray, q: np.ndarray, qdot_0: np.ndarray | None = None, limits=None
+    ) -> np.ndarray:
         m, n = A.shape
         if n != self.joint_weights.size:
             raise SolverError(f"A: has {n} columns, the solver has {self.joint_weights.size} joints")
         q = np.asarray(q, dtype=float)
         if q.shape != (n,) or b.shape != (m,):
             # The kernel does not check sizes.
-            raise SolverError(f"q, b: expected {n} joint positions and {m} right-hand sides, got shapes {q.shape}, {b.shape}")
+            raise SolverError(
+                f"q, b: expected {n} joint positions and {m} right-hand sides, got shapes {q.shape}, {b.shape}"
+            )
         self._buffers(m)
         f, lower, upper = self._f, self._joint_lower, self._joint_upper
         intersect_bounds(limits, q, lower, upper)
         damping = self.damping
         sigma, damping_squared, inside = _qp_data(
-            self._weights, A, b, f if qdot_0 is None else qdot_0, qdot_0 is not None,
-            damping.threshold, damping.max_damping, self._damping_diag, self._work, self._lower, self._upper, f,
+            self._weights,
+            A,
+            b,
+            f if qdot_0 is None else qdot_0,
+            qdot_0 is not None,
+            damping.threshold,
+            damping.max_damping,
+            self._damping_diag,
+            self._work,
+            self._lower,
+            self._upper,
+            f,
         )
         if sigma < 0.0:
             raise np.linalg.LinAlgError("A W^-1 A' is singular and damping is off (threshold 0)")
@@ -247,7 +293,9 @@ class JointLimitQP:
             self._soft_f[:n] = f
             self._soft_upper[:n], self._soft_upper[n + m :] = upper, b
             self._soft_lower[:n], self._soft_lower[n + m :] = lower, b
-            x, _, exitflag, _ = daqp.solve(self._soft_hessian, self._soft_f, self._soft_a, self._soft_upper, self._soft_lower, self._soft_sense)
+            x, _, exitflag, _ = daqp.solve(
+                self._soft_hessian, self._soft_f, self._soft_a, self._soft_upper, self._soft_lower, self._soft_sense
+            )
             if exitflag < 0:
                 raise RuntimeError(f"joint-limit QP with soft outputs failed (daqp exit flag {exitflag})")
             x = x[:n]

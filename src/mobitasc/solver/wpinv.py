@@ -25,7 +25,9 @@ from mobitasc.errors import SolverError
 from mobitasc.jit import choose, compiled
 
 
-def damped_pseudoinverse(A, b, inverse_weights, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, aw, gram, lower, rhs, qdot):
+def damped_pseudoinverse(
+    A, b, inverse_weights, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, aw, gram, lower, rhs, qdot
+):
     """qdot = qdot_0 + W^-1 A' (A W^-1 A' + lambda^2 Wy^-1)^-1 (b - A qdot_0) into ``qdot``.
 
     ``inverse_weights`` is diag(W^-1), ``damping_diag`` diag(Wy^-1); aw, gram, lower and rhs are
@@ -82,7 +84,9 @@ def _cholesky_loops(gram, lower):
     return True
 
 
-def _pseudoinverse_loops(A, b, inverse_weights, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, aw, gram, lower, rhs, qdot):
+def _pseudoinverse_loops(
+    A, b, inverse_weights, qdot_0, use_qdot_0, threshold, max_damping, damping_diag, aw, gram, lower, rhs, qdot
+):
     """damped_pseudoinverse in scalar loops, one compiled call (the arithmetic that runs)."""
     m, n = A.shape
     for i in range(m):
@@ -147,6 +151,7 @@ _cholesky_kernel = compiled(_cholesky_loops)
 pseudoinverse_kernel = compiled(_pseudoinverse_loops)
 pseudoinverse = choose(pseudoinverse_kernel, damped_pseudoinverse)
 
+
 @dataclasses.dataclass(frozen=True)
 class Damping:
     """Variable damping: ``threshold`` on sigma (singular value units), ``max_damping`` lambda_max.
@@ -174,7 +179,9 @@ class WeightedPseudoInverse:
             raise SolverError(f"joint_weights: every weight must be finite and > 0, got {self.joint_weights}")
         self.inverse_weights = 1.0 / self.joint_weights
         self.output_weights = None if output_weights is None else np.asarray(output_weights, dtype=float)
-        if self.output_weights is not None and (np.any(~np.isfinite(self.output_weights)) or np.any(self.output_weights <= 0)):
+        if self.output_weights is not None and (
+            np.any(~np.isfinite(self.output_weights)) or np.any(self.output_weights <= 0)
+        ):
             raise SolverError(f"output_weights: every weight must be finite and > 0, got {self.output_weights}")
         self.damping = damping
         self.qdot = np.zeros(n)
@@ -196,14 +203,26 @@ class WeightedPseudoInverse:
             self._damping_diag = np.ones(m) if self.output_weights is None else 1.0 / self.output_weights
             self._shape = (m, n)
 
-    def solve(self, A: np.ndarray, b: np.ndarray, q: np.ndarray, qdot_0: np.ndarray | None = None, limits=None) -> np.ndarray:
+    def solve(
+        self, A: np.ndarray, b: np.ndarray, q: np.ndarray, qdot_0: np.ndarray | None = None, limits=None
+    ) -> np.ndarray:
         """Joint velocities for A qdot = b (a view of the solver's buffer: copy to keep); q and limits unused."""
         m, n = A.shape
         self._buffers(m, n)
         sigma, damping_squared = pseudoinverse(
-            A, b, self.inverse_weights, self.qdot if qdot_0 is None else qdot_0, qdot_0 is not None,
-            self.damping.threshold, self.damping.max_damping, self._damping_diag,
-            self._aw, self._gram, self._lower, self._rhs, self.qdot,
+            A,
+            b,
+            self.inverse_weights,
+            self.qdot if qdot_0 is None else qdot_0,
+            qdot_0 is not None,
+            self.damping.threshold,
+            self.damping.max_damping,
+            self._damping_diag,
+            self._aw,
+            self._gram,
+            self._lower,
+            self._rhs,
+            self.qdot,
         )
         if sigma < 0.0:
             raise np.linalg.LinAlgError("A W^-1 A' is singular and damping is off (threshold 0)")

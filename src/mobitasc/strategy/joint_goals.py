@@ -53,7 +53,9 @@ class JointGoals:
         q = np.array(self.strategy.posture if start is None else start, dtype=float)
         return self._solve(self.place, unwrapped(goal, self.place_outputs(q, chi_u)), q, chi_u)
 
-    def _solve(self, controller: TaskController, goal: np.ndarray, start: np.ndarray, chi_u: np.ndarray | None) -> np.ndarray:
+    def _solve(
+        self, controller: TaskController, goal: np.ndarray, start: np.ndarray, chi_u: np.ndarray | None
+    ) -> np.ndarray:
         q = np.array(start, dtype=float)
         hold_all(controller, goal, self.strategy)
         chi_u_dot = None if chi_u is None else np.zeros(3)

@@ -18,12 +18,18 @@ from mobitasc.fields import bounded, check_fields
 
 @dataclasses.dataclass(frozen=True)
 class WorldKnowledge:
-    stand_center: tuple[float, float] = bounded((0.28, 0.60), -1.0, 1.0, "m", "the stand's top centre (x, y), arm base frame")
+    stand_center: tuple[float, float] = bounded(
+        (0.28, 0.60), -1.0, 1.0, "m", "the stand's top centre (x, y), arm base frame"
+    )
     stand_top: float = bounded(0.05, -0.3, 0.3, "m", "the stand's top height, arm base frame")
     can_count: int = bounded(3, 1, 6, "", "cans in a row on the stand", integer=True)
     can_spacing: float = bounded(0.09, 0.0, 1.0, "m", "between the cans' centres on the stand", low_open=True)
-    can_radius_range: tuple[float, float] = bounded((0.030, 0.040), 0.0, 0.1, "m", "the cans' radius, least and most", low_open=True)
-    can_height_range: tuple[float, float] = bounded((0.09, 0.13), 0.0, 0.5, "m", "the cans' height, least and most", low_open=True)
+    can_radius_range: tuple[float, float] = bounded(
+        (0.030, 0.040), 0.0, 0.1, "m", "the cans' radius, least and most", low_open=True
+    )
+    can_height_range: tuple[float, float] = bounded(
+        (0.09, 0.13), 0.0, 0.5, "m", "the cans' height, least and most", low_open=True
+    )
 
     def __post_init__(self):
         check_fields(self, "knowledge", ScenarioError)

@@ -85,8 +85,19 @@ class Phase(enum.Enum):
 
 
 PAPER_STATE = {
-    Phase.RETURN: 1, Phase.PICK_APPROACH: 1, Phase.PICK_DESCEND: 1, Phase.PICK_LIFT: 1, Phase.TRANSPORT: 2, Phase.APPROACH: 2, Phase.CONTACT_Z: 3,
-    Phase.CONTACT_Y: 4, Phase.CONTACT_X: 5, Phase.RELEASE: 6, Phase.RETRACT: 6, Phase.SAFE_HOLD: 0, Phase.DONE: 6,
+    Phase.RETURN: 1,
+    Phase.PICK_APPROACH: 1,
+    Phase.PICK_DESCEND: 1,
+    Phase.PICK_LIFT: 1,
+    Phase.TRANSPORT: 2,
+    Phase.APPROACH: 2,
+    Phase.CONTACT_Z: 3,
+    Phase.CONTACT_Y: 4,
+    Phase.CONTACT_X: 5,
+    Phase.RELEASE: 6,
+    Phase.RETRACT: 6,
+    Phase.SAFE_HOLD: 0,
+    Phase.DONE: 6,
 }
 
 
@@ -170,8 +181,14 @@ class PickAndPlace:
         t, phase = feedback.time, self.phase
         if phase not in (Phase.SAFE_HOLD, Phase.DONE):
             why = self.safety.violation(
-                phase.value, t - self.phase_start, self.sensing.contact_force, phase in CARRYING, feedback.gripper_holding,
-                self.sensing.missing, phase in PLACING, base.pose_sigma,
+                phase.value,
+                t - self.phase_start,
+                self.sensing.contact_force,
+                phase in CARRYING,
+                feedback.gripper_holding,
+                self.sensing.missing,
+                phase in PLACING,
+                base.pose_sigma,
             )
             if why is not None:
                 self._fail(feedback, why)
@@ -248,8 +265,15 @@ class PickAndPlace:
         return self._status()
 
     def _status(self) -> Status:
-        return Status(self.phase, self.paper_state, self.current.index, self.sensing.contact_force, self.gripper_on,
-                      self.finished, self.outcome)
+        return Status(
+            self.phase,
+            self.paper_state,
+            self.current.index,
+            self.sensing.contact_force,
+            self.gripper_on,
+            self.finished,
+            self.outcome,
+        )
 
     # --- the states ---------------------------------------------------------------------
     def _begin_can(self, index: int, t: float) -> None:
@@ -283,7 +307,12 @@ class PickAndPlace:
             above_search = search.copy()
             above_search[2] += s.approach_clearance - s.search_clearance
             chi_u = self.base.chi_u
-            self.move = MinJerk(feedback.q, self.goals.solve_place(hover, chi_u, self.goals.solve_place(above_search, chi_u)), t, s.transport_time)
+            self.move = MinJerk(
+                feedback.q,
+                self.goals.solve_place(hover, chi_u, self.goals.solve_place(above_search, chi_u)),
+                t,
+                s.transport_time,
+            )
         elif phase in (Phase.PICK_APPROACH, Phase.PICK_DESCEND, Phase.PICK_LIFT):
             self.active = self.pick
             y = self._outputs(self.pick, feedback)
@@ -325,10 +354,14 @@ class PickAndPlace:
             self.sliding_force[:] = 0.0
             self.sliding_samples = 0
         if phase == Phase.CONTACT_Y:
-            self.place.constraints.set("z", ForceConstraint(force_reference=-s.force_reference_z, M=s.impedance_mass, D=s.force_damping))
+            self.place.constraints.set(
+                "z", ForceConstraint(force_reference=-s.force_reference_z, M=s.impedance_mass, D=s.force_damping)
+            )
             self.place.constraints.set("y", VelocityConstraint(-s.search_speed_xy))
         elif phase == Phase.CONTACT_X:
-            self.place.constraints.set("y", ForceConstraint(force_reference=s.hold_force_xy, M=s.impedance_mass, D=s.force_damping))
+            self.place.constraints.set(
+                "y", ForceConstraint(force_reference=s.hold_force_xy, M=s.impedance_mass, D=s.force_damping)
+            )
             self.place.constraints.set("x", VelocityConstraint(-s.search_speed_xy))
         elif phase == Phase.RELEASE:
             self.place.constraints.set("x", impedance(s, y[0]))

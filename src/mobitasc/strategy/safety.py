@@ -16,8 +16,17 @@ class SafetyMonitor:
     def __init__(self, strategy: StrategyConfig):
         self.strategy = strategy
 
-    def violation(self, phase_name: str, elapsed: float, contact_force: np.ndarray, must_hold: bool, holding: bool,
-                  ft_missing: int, needs_estimate: bool, pose_sigma: float) -> str | None:
+    def violation(
+        self,
+        phase_name: str,
+        elapsed: float,
+        contact_force: np.ndarray,
+        must_hold: bool,
+        holding: bool,
+        ft_missing: int,
+        needs_estimate: bool,
+        pose_sigma: float,
+    ) -> str | None:
         """Why the strategy must stop now (None: it may go on). ``phase_name`` and ``elapsed`` (s) of the current state."""
         s = self.strategy
         fx, fy, fz = contact_force.tolist()

@@ -60,7 +60,9 @@ def plate_force(wrench, state, count, plate_mass, yaw, ax, ay, alpha, tare_gain)
         if count == 0:
             last[1:] = wrench[:3]
         c, s = math.cos(yaw), math.sin(yaw)
-        inertia = plate_mass * np.array([c * ax + s * ay, -s * ax + c * ay, 0.0])  # the base's acceleration in plate axes
+        inertia = plate_mass * np.array(
+            [c * ax + s * ay, -s * ax + c * ay, 0.0]
+        )  # the base's acceleration in plate axes
         median = np.median(last, axis=0) + inertia
         if count == 0:
             force[:], tare[:] = median, median
@@ -135,8 +137,15 @@ class ForceSensing:
     def update(self, wrench: np.ndarray | None, yaw: float, acceleration: np.ndarray, in_contact: bool) -> None:
         """Take this cycle's reading (None: none came) with the base's yaw and acceleration; the tare holds in contact."""
         count = plate_force_step(
-            self._no_wrench if wrench is None else np.asarray(wrench, dtype=float), self.state, self.readings, self.plate_mass,
-            yaw, acceleration[0], acceleration[1], self.alpha, 0.0 if in_contact else self.tare_gain,
+            self._no_wrench if wrench is None else np.asarray(wrench, dtype=float),
+            self.state,
+            self.readings,
+            self.plate_mass,
+            yaw,
+            acceleration[0],
+            acceleration[1],
+            self.alpha,
+            0.0 if in_contact else self.tare_gain,
         )
         if count < 0:
             self.missing += 1

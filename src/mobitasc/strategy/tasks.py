@@ -22,7 +22,8 @@ def pick_controller(robot, strategy: StrategyConfig, posture: np.ndarray) -> Tas
     """The pick task, its null space pulled towards ``posture``: without that pull the far cans drive
     the elbow into its limit, and the transport gets stuck there."""
     controller = TaskController(
-        TaskSpec(robot, o1="yumi_body", f1="yumi_body", o2="link_7_l", f2="tcp_l", controlled_joints=ARM_JOINTS), solver="qp",
+        TaskSpec(robot, o1="yumi_body", f1="yumi_body", o2="link_7_l", f2="tcp_l", controlled_joints=ARM_JOINTS),
+        solver="qp",
     )
     controller.add_objective(PreferredPosture(controller.chain, posture, strategy.posture_gain))
     return controller
@@ -30,9 +31,17 @@ def pick_controller(robot, strategy: StrategyConfig, posture: np.ndarray) -> Tas
 
 def place_controller(robot, strategy: StrategyConfig) -> TaskController:
     controller = TaskController(shelf_corner_task(robot), solver="qp")
-    controller.add_objective(PlaneClearance(
-        controller.chain, "elbow_l", "plate", point=[0.0, 0.0, strategy.elbow_clearance], normal=[0, 0, 1], min_distance=0.0, gain=2.0,
-    ))
+    controller.add_objective(
+        PlaneClearance(
+            controller.chain,
+            "elbow_l",
+            "plate",
+            point=[0.0, 0.0, strategy.elbow_clearance],
+            normal=[0, 0, 1],
+            min_distance=0.0,
+            gain=2.0,
+        )
+    )
     controller.add_objective(PreferredPosture(controller.chain, strategy.posture, strategy.posture_gain))
     if strategy.manipulability_gain > 0:
         controller.add_objective(Manipulability(controller.chain, "tcp_l", strategy.manipulability_gain))
@@ -41,7 +50,9 @@ def place_controller(robot, strategy: StrategyConfig) -> TaskController:
 
 def impedance(strategy: StrategyConfig, reference: float | None = None, rate: float = 0.0) -> ImpedanceConstraint:
     s = strategy
-    return ImpedanceConstraint(M=s.impedance_mass, D=s.impedance_damping, K=s.impedance_stiffness, reference=reference, reference_rate=rate)
+    return ImpedanceConstraint(
+        M=s.impedance_mass, D=s.impedance_damping, K=s.impedance_stiffness, reference=reference, reference_rate=rate
+    )
 
 
 def rotation(strategy: StrategyConfig, reference: float | None = None) -> PIConstraint:
@@ -51,4 +62,6 @@ def rotation(strategy: StrategyConfig, reference: float | None = None) -> PICons
 def hold_all(controller: TaskController, references, strategy: StrategyConfig) -> None:
     """Every output held at its reference: impedances on the positions, PI on the angles."""
     for name, value in zip(controller.spec.outputs, references):
-        controller.constraints.set(name, impedance(strategy, value) if name in ("x", "y", "z") else rotation(strategy, value))
+        controller.constraints.set(
+            name, impedance(strategy, value) if name in ("x", "y", "z") else rotation(strategy, value)
+        )

@@ -44,7 +44,13 @@ def output_layout(nv: int, m: int, n_controlled: int, n_uncertain: int) -> tuple
 def output_views(out, nv, m, n_controlled, n_uncertain):
     """chi_f, the feature Jacobian, y, A and B: views of the packed output."""
     features, y, a, b, end = output_layout(nv, m, n_controlled, n_uncertain)
-    return (out[:features], out[features:y].reshape((6, nv)), out[y:a], out[a:b].reshape((m, n_controlled)), out[b:end].reshape((m, n_uncertain)))
+    return (
+        out[:features],
+        out[features:y].reshape((6, nv)),
+        out[y:a],
+        out[a:b].reshape((m, n_controlled)),
+        out[b:end].reshape((m, n_uncertain)),
+    )
 
 
 def relative_features(J, sign, pose1, pose2, indices, m, n_controlled, out):
@@ -170,7 +176,9 @@ class FeatureChain:
         # The kernel's inputs and outputs packed (few arguments per call), laid out by output_layout.
         self._indices = np.concatenate([self.outputs, self.controlled, self.uncertain]).astype(np.int64)
         self._out = np.zeros(output_layout(nv, m, nc, nu)[-1])
-        self.chi_f, self.feature_jacobian, self.y, self.A, self.B = output_views(self._out, nv, m, nc, nu)  # feature_jacobian: Jf^-1 T
+        self.chi_f, self.feature_jacobian, self.y, self.A, self.B = output_views(
+            self._out, nv, m, nc, nu
+        )  # feature_jacobian: Jf^-1 T
         self._state = ChainState(self.chi_f, self.y, self.A, self.B)  # the same buffers every update
         self._jacobian = self.data.J  # a view of Pinocchio's joint Jacobian, which updates in place
 
@@ -199,9 +207,18 @@ class FeatureChain:
         # supporting both frames cancel, so it is data.J with a +1/-1/0 sign per joint. The kernel
         # moves its reference point to f2, its axes to f1, and maps the angular part through E^-1.
         if not _relative_features(
-            self._jacobian, self._support_sign, pose1.homogeneous, pose2.homogeneous, self._indices, self.y.size, self.A.shape[1], self._out,
+            self._jacobian,
+            self._support_sign,
+            pose1.homogeneous,
+            pose2.homogeneous,
+            self._indices,
+            self.y.size,
+            self.A.shape[1],
+            self._out,
         ):
-            raise TaskSpecError(f"chi_f: ZYX Euler angles at gimbal lock (theta = {self.chi_f[4]:.6f} rad, allowed |theta| < pi/2)")
+            raise TaskSpecError(
+                f"chi_f: ZYX Euler angles at gimbal lock (theta = {self.chi_f[4]:.6f} rad, allowed |theta| < pi/2)"
+            )
         return self._state
 
     # The loop-closure matrices in the paper's form, for inspection and tests (not the hot path).

@@ -139,8 +139,8 @@ _M, _D, _K, _KI, _G, _FREF, _REF, _RATE = range(8)
 def constraint_step(params, y, force, dt, rotational, yd_dot, integral):
     """One implicit step of the constraint law for every output, in place; references advance by their rate.
 
-        e = y - r (wrapped on rotational rows),  E += e dt,
-        yd_dot = (M yd_dot + dt (G (F - F_ref) + D r_dot - K e - K_i E)) / (M + dt D)
+    e = y - r (wrapped on rotational rows),  E += e dt,
+    yd_dot = (M yd_dot + dt (G (F - F_ref) + D r_dot - K e - K_i E)) / (M + dt D)
     """
     M, D, K, K_i, G, F_ref, r, r_dot = params.T
     e = y - r
@@ -155,7 +155,11 @@ def track_references(params, positional, reference, rate):
 
     Returns False, writing nothing, unless both hold one finite value per row.
     """
-    if reference.size != positional.size or rate.size != positional.size or not (np.all(np.isfinite(reference)) and np.all(np.isfinite(rate))):
+    if (
+        reference.size != positional.size
+        or rate.size != positional.size
+        or not (np.all(np.isfinite(reference)) and np.all(np.isfinite(rate)))
+    ):
         return False
     params[positional, _REF] = reference[positional]
     params[positional, _RATE] = rate[positional]
@@ -165,7 +169,16 @@ def track_references(params, positional, reference, rate):
 def _constraint_loops(params, y, force, dt, rotational, yd_dot, integral):
     """constraint_step in scalar loops, one compiled call."""
     for i in range(y.size):
-        m, d, k, ki, g, fref, ref, rate = params[i, _M], params[i, _D], params[i, _K], params[i, _KI], params[i, _G], params[i, _FREF], params[i, _REF], params[i, _RATE]
+        m, d, k, ki, g, fref, ref, rate = (
+            params[i, _M],
+            params[i, _D],
+            params[i, _K],
+            params[i, _KI],
+            params[i, _G],
+            params[i, _FREF],
+            params[i, _REF],
+            params[i, _RATE],
+        )
         e = y[i] - ref
         if rotational[i]:
             e = (e + math.pi) % (2.0 * math.pi) - math.pi
@@ -227,7 +240,9 @@ class ConstraintBank:
         value = self._y[index] if y is None else float(y)
         self.params[index] = constraint.row(value)
         self.kinds[index] = constraint
-        self.needs_force = any(isinstance(kind, ForceConstraint) for kind in self.kinds)  # read every cycle: kept, not searched
+        self.needs_force = any(
+            isinstance(kind, ForceConstraint) for kind in self.kinds
+        )  # read every cycle: kept, not searched
         self._positional[index] = isinstance(constraint, (ImpedanceConstraint, PIConstraint))
         self.integral[index] = 0.0
         if isinstance(constraint, VelocityConstraint):
@@ -248,7 +263,9 @@ class ConstraintBank:
         control keep theirs. Nothing is reset.
         """
         if not _track(self.params, self._positional, reference, rate):
-            raise TaskSpecError(f"reference: {reference!r}, rate {rate!r} must be {self._positional.size} finite values each")
+            raise TaskSpecError(
+                f"reference: {reference!r}, rate {rate!r} must be {self._positional.size} finite values each"
+            )
 
     def reset(self) -> None:
         """Zero every output's velocity state and integral."""
@@ -261,5 +278,7 @@ class ConstraintBank:
         References with a rate advance with it, so a moving reference needs no per-cycle call.
         """
         self._y[:] = y
-        _constraint_step(self.params, y, self._no_force if force is None else force, dt, self.rotational, self.yd_dot, self.integral)
+        _constraint_step(
+            self.params, y, self._no_force if force is None else force, dt, self.rotational, self.yd_dot, self.integral
+        )
         return self.yd_dot

@@ -80,7 +80,9 @@ class TaskController:
         robot = spec.robot
         controlled = self.chain.controlled
         self.limits = [
-            JointPositionLimit(robot.position_lower[controlled], robot.position_upper[controlled], gain=qp_position_gain),
+            JointPositionLimit(
+                robot.position_lower[controlled], robot.position_upper[controlled], gain=qp_position_gain
+            ),
             JointVelocityLimit(robot.velocity_limit[controlled]),
         ]
         if solver == "qp":
@@ -90,7 +92,9 @@ class TaskController:
         elif isinstance(solver, Solver):
             self.solver = solver
         else:
-            raise TaskSpecError(f"solver: unknown solver {solver!r}; allowed: {', '.join(SOLVERS)} or a Solver (solve(A, b, q, qdot_0, limits), softened)")
+            raise TaskSpecError(
+                f"solver: unknown solver {solver!r}; allowed: {', '.join(SOLVERS)} or a Solver (solve(A, b, q, qdot_0, limits), softened)"
+            )
         self._q_shape = (len(controlled),)
         self._chi_u_shape = (len(spec.uncertain_joints),)
         self._output_shape = (len(spec.outputs),)
@@ -143,7 +147,9 @@ class TaskController:
             self._check("q", q, self._q_shape, "controlled joint positions")
         if chi_u is None:
             if self._chi_u_shape[0]:
-                raise TaskSpecError(f"chi_u: expected {self._chi_u_shape[0]} uncertainty coordinates ({', '.join(self.spec.uncertain_joints)}), got None")
+                raise TaskSpecError(
+                    f"chi_u: expected {self._chi_u_shape[0]} uncertainty coordinates ({', '.join(self.spec.uncertain_joints)}), got None"
+                )
         elif np.shape(chi_u) != self._chi_u_shape:
             self._check("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates")
         if chi_u_dot is not None and np.shape(chi_u_dot) != self._chi_u_shape:
@@ -154,11 +160,15 @@ class TaskController:
         elif np.shape(force) != self._output_shape:
             self._check("force", force, self._output_shape, "forces along the outputs")
         q_full = self.chain.full_configuration(q, chi_u)
-        if not _finite(q_full, self._nothing if chi_u_dot is None else chi_u_dot, self._nothing if force is None else force):
-            for name, value, shape, what in (("q", q, self._q_shape, "controlled joint positions"),
-                                              ("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates"),
-                                              ("chi_u_dot", chi_u_dot, self._chi_u_shape, "uncertainty coordinate rates"),
-                                              ("force", force, self._output_shape, "forces along the outputs")):
+        if not _finite(
+            q_full, self._nothing if chi_u_dot is None else chi_u_dot, self._nothing if force is None else force
+        ):
+            for name, value, shape, what in (
+                ("q", q, self._q_shape, "controlled joint positions"),
+                ("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates"),
+                ("chi_u_dot", chi_u_dot, self._chi_u_shape, "uncertainty coordinate rates"),
+                ("force", force, self._output_shape, "forces along the outputs"),
+            ):
                 if value is not None:
                     self._check(name, value, shape, what)
         state = self.chain.update(q_full)

@@ -26,8 +26,6 @@ FEATURE_NAMES = ("x", "y", "z", "phi", "theta", "psi")
 ROTATIONAL = frozenset(("phi", "theta", "psi"))
 
 
-
-
 @dataclasses.dataclass(frozen=True)
 class TaskSpec:
     """A task on a robot, by frame and joint names.
@@ -89,11 +87,15 @@ class TaskSpec:
             raise TaskSpecError("outputs: at least one output is needed")
         for name in outputs:
             if name not in FEATURE_NAMES:
-                raise TaskSpecError(f"outputs: unknown feature coordinate {name!r}; allowed: {', '.join(FEATURE_NAMES)}")
+                raise TaskSpecError(
+                    f"outputs: unknown feature coordinate {name!r}; allowed: {', '.join(FEATURE_NAMES)}"
+                )
         if len(set(outputs)) != len(outputs):
             raise TaskSpecError(f"outputs: a feature coordinate is named twice in {outputs}")
         object.__setattr__(self, "output_weights", _weights("output_weights", self.output_weights, len(outputs)))
-        object.__setattr__(self, "joint_weights", _weights("joint_weights", self.joint_weights, len(self.controlled_joints)))
+        object.__setattr__(
+            self, "joint_weights", _weights("joint_weights", self.joint_weights, len(self.controlled_joints))
+        )
 
     @property
     def output_feature_indices(self) -> np.ndarray:
@@ -104,7 +106,9 @@ class TaskSpec:
         """Position of an output in y, by name or by index (range-checked)."""
         if isinstance(output, str):
             if output not in self.outputs:
-                raise TaskSpecError(f"output: {output!r} is not an output of this task; outputs: {', '.join(self.outputs)}")
+                raise TaskSpecError(
+                    f"output: {output!r} is not an output of this task; outputs: {', '.join(self.outputs)}"
+                )
             return self.outputs.index(output)
         index = int(output)
         if not 0 <= index < len(self.outputs):

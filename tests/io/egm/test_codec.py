@@ -23,7 +23,12 @@ from mobitasc.io.egm import codec as egm
 from mobitasc.io.egm.codec import EgmDecodeError, EgmEncodeError, ForceLayout
 
 _Field = descriptor_pb2.FieldDescriptorProto
-_SCALARS = {"double": _Field.TYPE_DOUBLE, "uint32": _Field.TYPE_UINT32, "uint64": _Field.TYPE_UINT64, "bool": _Field.TYPE_BOOL}
+_SCALARS = {
+    "double": _Field.TYPE_DOUBLE,
+    "uint32": _Field.TYPE_UINT32,
+    "uint64": _Field.TYPE_UINT64,
+    "bool": _Field.TYPE_BOOL,
+}
 _LABELS = {"optional": _Field.LABEL_OPTIONAL, "required": _Field.LABEL_REQUIRED, "repeated": _Field.LABEL_REPEATED}
 
 
@@ -88,10 +93,12 @@ def _egm_classes():
     proto = parse_proto(resources.files("mobitasc.io.egm").joinpath("egm.proto").read_text(), "egm.proto")
     pool = descriptor_pool.DescriptorPool()
     pool.Add(proto)
-    return types.SimpleNamespace(**{
-        m.name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{proto.package}.{m.name}"))
-        for m in proto.message_type
-    })
+    return types.SimpleNamespace(
+        **{
+            m.name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{proto.package}.{m.name}"))
+            for m in proto.message_type
+        }
+    )
 
 
 egm_pb2 = _egm_classes()

@@ -28,6 +28,8 @@ def test_written_measurements_read_back_bit_for_bit(tmp_path):
     assert rows == len(logged) < len(measurements)
     assert path.read_text().splitlines()[0] == ",".join(LOG_COLUMNS)
     back = read_log(path)
-    assert [(m.sensor, m.t_capture, m.t_arrival) for m in back] == [(m.sensor, m.t_capture, m.t_arrival) for m in logged]
+    assert [(m.sensor, m.t_capture, m.t_arrival) for m in back] == [
+        (m.sensor, m.t_capture, m.t_arrival) for m in logged
+    ]
     for read, written in zip(back, logged, strict=True):
         assert read.values.tobytes() == np.asarray(written.values, dtype=np.float64).tobytes()

@@ -128,8 +128,12 @@ class EgmLinkConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"EgmLinkConfig.{name} = {value!r} must be a positive number of seconds")
-        if self.feedback_watchdog is not None and not (math.isfinite(self.feedback_watchdog) and self.feedback_watchdog > 0):
-            raise ValueError(f"EgmLinkConfig.feedback_watchdog = {self.feedback_watchdog!r} must be a positive number of seconds or None")
+        if self.feedback_watchdog is not None and not (
+            math.isfinite(self.feedback_watchdog) and self.feedback_watchdog > 0
+        ):
+            raise ValueError(
+                f"EgmLinkConfig.feedback_watchdog = {self.feedback_watchdog!r} must be a positive number of seconds or None"
+            )
         if not (math.isfinite(self.side_wait) and self.side_wait >= 0):
             raise ValueError(f"EgmLinkConfig.side_wait = {self.side_wait!r} must be >= 0 s")
         for name in ("egm_port", "side_port", "robot_port"):
@@ -468,7 +472,8 @@ class EgmRobotInterface(RobotInterface):
                 self._zero_due = now
                 log.warning(
                     "%s by %.2f ms: sending zero velocity",
-                    "robot feedback overdue" if silence else "control loop missed its deadline", 1e3 * (now - deadline),
+                    "robot feedback overdue" if silence else "control loop missed its deadline",
+                    1e3 * (now - deadline),
                 )
             if self._stalled:
                 if now >= self._zero_due:

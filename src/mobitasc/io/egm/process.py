@@ -90,14 +90,21 @@ class EgmRobotProcess(RobotInterface):
         feedback_watchdog: float | None = None,
         faults: LinkFaultInjector | None = None,
     ):
-        for name, value in (("ready_timeout", ready_timeout), ("result_timeout", result_timeout),
-                            ("comm_timeout", comm_timeout)):
+        for name, value in (
+            ("ready_timeout", ready_timeout),
+            ("result_timeout", result_timeout),
+            ("comm_timeout", comm_timeout),
+        ):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"EgmRobotProcess.{name} = {value!r} must be a positive number of seconds")
         self.link = EgmRobotInterface(
             EgmLinkConfig(
-                egm_port=0, side_port=0, control_period=control_period,
-                feedback_timeout=feedback_timeout, start_timeout=start_timeout, feedback_watchdog=feedback_watchdog,
+                egm_port=0,
+                side_port=0,
+                control_period=control_period,
+                feedback_timeout=feedback_timeout,
+                start_timeout=start_timeout,
+                feedback_watchdog=feedback_watchdog,
             )
         )
         self.control_period = control_period
@@ -112,8 +119,16 @@ class EgmRobotProcess(RobotInterface):
         self._finished: RobotProcessResult | None = None
         self.process = ctx.Process(
             target=_robot_side,
-            args=(robot_factory, child, self.link.egm_address, self.link.side_address, self._stop,
-                  comm_timeout, ready_timeout, faults),
+            args=(
+                robot_factory,
+                child,
+                self.link.egm_address,
+                self.link.side_address,
+                self._stop,
+                comm_timeout,
+                ready_timeout,
+                faults,
+            ),
             name="mobitasc-egm-robot",
             daemon=True,  # never outlives the controller
         )
@@ -191,15 +206,20 @@ class EgmRobotProcess(RobotInterface):
                 raise RobotProcessError(f"no {what} from the robot process within {timeout} s")
 
 
-def _robot_side(factory, conn, controller_egm, controller_side, stop, comm_timeout: float, go_timeout: float,
-                faults) -> None:
+def _robot_side(
+    factory, conn, controller_egm, controller_side, stop, comm_timeout: float, go_timeout: float, faults
+) -> None:
     """The spawned process: build the robot, serve one EGM session, send back how it went."""
     robot = None
     try:
         robot = factory()
         server = EgmRobotServer(
-            robot, controller_host=controller_egm[0], controller_egm_port=controller_egm[1],
-            controller_side_port=controller_side[1], comm_timeout=comm_timeout, faults=faults,
+            robot,
+            controller_host=controller_egm[0],
+            controller_egm_port=controller_egm[1],
+            controller_side_port=controller_side[1],
+            comm_timeout=comm_timeout,
+            faults=faults,
         )
         try:
             conn.send(("ready", server.egm_address, server.side_address))

@@ -93,13 +93,17 @@ class McapLogWriter:
         header = self._header(t, frame_id)
         names = [str(n) for n in names]
         n = len(names)
-        self._write("/joint_states", header, _JointState(
+        self._write(
+            "/joint_states",
             header,
-            names,
-            _vec(q, n, "JointState.position"),
-            _EMPTY if qdot is None else _vec(qdot, n, "JointState.velocity"),
-            _EMPTY if effort is None else _vec(effort, n, "JointState.effort"),
-        ))
+            _JointState(
+                header,
+                names,
+                _vec(q, n, "JointState.position"),
+                _EMPTY if qdot is None else _vec(qdot, n, "JointState.velocity"),
+                _EMPTY if effort is None else _vec(effort, n, "JointState.effort"),
+            ),
+        )
 
     def write_imu(
         self,
@@ -120,15 +124,19 @@ class McapLogWriter:
         else:
             quat = _Quaternion(*_quat(orientation, "Imu.orientation"))
             orient_cov = _cov(orientation_covariance, 3, "Imu.orientation_covariance")
-        self._write("/imu", header, _Imu(
+        self._write(
+            "/imu",
             header,
-            quat,
-            orient_cov,
-            _Vector3(*_vec(angular_velocity, 3, "Imu.angular_velocity")),
-            _cov(angular_velocity_covariance, 3, "Imu.angular_velocity_covariance"),
-            _Vector3(*_vec(linear_acceleration, 3, "Imu.linear_acceleration")),
-            _cov(linear_acceleration_covariance, 3, "Imu.linear_acceleration_covariance"),
-        ))
+            _Imu(
+                header,
+                quat,
+                orient_cov,
+                _Vector3(*_vec(angular_velocity, 3, "Imu.angular_velocity")),
+                _cov(angular_velocity_covariance, 3, "Imu.angular_velocity_covariance"),
+                _Vector3(*_vec(linear_acceleration, 3, "Imu.linear_acceleration")),
+                _cov(linear_acceleration_covariance, 3, "Imu.linear_acceleration_covariance"),
+            ),
+        )
 
     def write_odometry(
         self,
@@ -153,15 +161,26 @@ class McapLogWriter:
             _Vector3(*_vec(linear_velocity, 3, "Odometry.twist.linear")),
             _Vector3(*_vec(angular_velocity, 3, "Odometry.twist.angular")),
         )
-        self._write("/odom", header, _Odometry(
+        self._write(
+            "/odom",
             header,
-            child_frame_id,
-            _PoseWithCovariance(pose, _cov(pose_covariance, 6, "Odometry.pose.covariance")),
-            _TwistWithCovariance(twist, _cov(twist_covariance, 6, "Odometry.twist.covariance")),
-        ))
+            _Odometry(
+                header,
+                child_frame_id,
+                _PoseWithCovariance(pose, _cov(pose_covariance, 6, "Odometry.pose.covariance")),
+                _TwistWithCovariance(twist, _cov(twist_covariance, 6, "Odometry.twist.covariance")),
+            ),
+        )
 
     def write_planar_odometry(
-        self, t: float, pose, pose_covariance, twist=None, twist_covariance=None, *, frame_id: str = "world",
+        self,
+        t: float,
+        pose,
+        pose_covariance,
+        twist=None,
+        twist_covariance=None,
+        *,
+        frame_id: str = "world",
         child_frame_id: str = "base_link",
     ) -> None:
         """A base estimate (x, y, psi) with its 3x3 covariance, and optionally the body twist (vx, vy, wz)."""
@@ -170,8 +189,15 @@ class McapLogWriter:
         pose_cov = _planar_cov(pose_covariance, "planar pose covariance")
         twist_cov = None if twist_covariance is None else _planar_cov(twist_covariance, "planar twist covariance")
         self.write_odometry(
-            t, (x, y, 0.0), (0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2)), (vx, vy, 0.0), (0.0, 0.0, wz),
-            pose_cov, twist_cov, frame_id=frame_id, child_frame_id=child_frame_id,
+            t,
+            (x, y, 0.0),
+            (0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2)),
+            (vx, vy, 0.0),
+            (0.0, 0.0, wz),
+            pose_cov,
+            twist_cov,
+            frame_id=frame_id,
+            child_frame_id=child_frame_id,
         )
 
     def write_wrench(self, t: float, wrench, frame_id: str = "ft_sensor") -> None:

@@ -59,14 +59,20 @@ class RunLog:
         to_body = np.array(((c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0)))  # world velocity -> body twist
         cov = state.covariance
         self.writer.write_planar_odometry(
-            t, (*state.position, state.yaw), cov[_POSE_BLOCK],
-            (c * vx + s * vy, c * vy - s * vx, state.yaw_rate), to_body @ cov[_RATE_BLOCK] @ to_body.T,
+            t,
+            (*state.position, state.yaw),
+            cov[_POSE_BLOCK],
+            (c * vx + s * vy, c * vy - s * vx, state.yaw_rate),
+            to_body @ cov[_RATE_BLOCK] @ to_body.T,
         )
         chi_u = record.chi_u
         self.q[self.base] = chi_u
         pin.forwardKinematics(self.model, self.data, self.q)
         tcp = pin.updateFramePlacement(self.model, self.data, self.tcp)
-        self.writer.write_tf(t, [
-            ("world", "base_link", (chi_u[0], chi_u[1], 0.0), _yaw_quaternion(chi_u[2])),
-            ("world", "tcp_l", tcp.translation, pin.Quaternion(tcp.rotation).coeffs()),
-        ])
+        self.writer.write_tf(
+            t,
+            [
+                ("world", "base_link", (chi_u[0], chi_u[1], 0.0), _yaw_quaternion(chi_u[2])),
+                ("world", "tcp_l", tcp.translation, pin.Quaternion(tcp.rotation).coeffs()),
+            ],
+        )

@@ -39,7 +39,9 @@ class JointPositionLimit:
         self.position_upper = np.asarray(position_upper, dtype=float)
         n = self.position_lower.size
         if self.position_lower.shape != (n,) or self.position_upper.shape != (n,):
-            raise TaskSpecError(f"position_upper: expected {n} values like position_lower, got shape {self.position_upper.shape}")
+            raise TaskSpecError(
+                f"position_upper: expected {n} values like position_lower, got shape {self.position_upper.shape}"
+            )
         if np.any(~(self.position_lower < self.position_upper)):
             raise TaskSpecError("position_lower: every lower limit must be below its upper limit")
         if not (math.isfinite(gain) and gain > 0):

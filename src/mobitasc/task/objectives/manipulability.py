@@ -34,7 +34,9 @@ def log_manipulability(J, columns, ancestor, point, length, gradient):
     weights = np.linalg.solve(gram, js)  # G^-1 Js
     for k in range(columns.size):
         supported, supporting = ancestor[k], ancestor[:, k] & ~ancestor[k]
-        d_linear = np.where(supported, np.cross(omega[:, k : k + 1], v, axis=0), 0.0) + np.where(supporting, np.cross(omega, v[:, k : k + 1], axis=0), 0.0)
+        d_linear = np.where(supported, np.cross(omega[:, k : k + 1], v, axis=0), 0.0) + np.where(
+            supporting, np.cross(omega, v[:, k : k + 1], axis=0), 0.0
+        )
         d_angular = np.where(supported, length * np.cross(omega[:, k : k + 1], omega, axis=0), 0.0)
         gradient[k] = 2.0 * np.sum(weights * np.vstack([d_linear, d_angular]))
     return log_det
@@ -101,7 +103,9 @@ class Manipulability:
     A base that carries the whole arm changes neither value nor gradient.
     """
 
-    def __init__(self, chain: FeatureChain, frame: str, gain: float = 0.05, length: float = 0.3, max_speed: float = 0.5):
+    def __init__(
+        self, chain: FeatureChain, frame: str, gain: float = 0.05, length: float = 0.3, max_speed: float = 0.5
+    ):
         robot = chain.spec.robot
         model = chain.model
         self.frame = robot.frame_id(frame, "frame")
@@ -113,8 +117,15 @@ class Manipulability:
         joint_of = {model.joints[j].idx_v: j for j in range(1, model.njoints)}
         joints = [joint_of[int(v)] for v in chain.controlled]
         for name, j in zip(chain.spec.controlled_joints, joints):
-            if model.joints[j].shortname() not in ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"):
-                raise TaskSpecError(f"controlled joint {name!r} is {model.joints[j].shortname()}: Manipulability needs revolute joints")
+            if model.joints[j].shortname() not in (
+                "JointModelRX",
+                "JointModelRY",
+                "JointModelRZ",
+                "JointModelRevoluteUnaligned",
+            ):
+                raise TaskSpecError(
+                    f"controlled joint {name!r} is {model.joints[j].shortname()}: Manipulability needs revolute joints"
+                )
         self._ancestor = np.array([[jk in model.supports[jj] for jj in joints] for jk in joints])
         self.chain = chain
         self.gain, self.length, self.max_speed = float(gain), float(length), float(max_speed)

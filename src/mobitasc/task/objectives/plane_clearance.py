@@ -36,14 +36,28 @@ class PlaneClearance:
     the point along the normal, qdot_0 = gain (min_distance - d) J_p' n; outside it is zero.
     """
 
-    def __init__(self, chain: FeatureChain, point_frame: str, plane_frame: str, point, normal, min_distance: float, gain: float = 1.0):
+    def __init__(
+        self,
+        chain: FeatureChain,
+        point_frame: str,
+        plane_frame: str,
+        point,
+        normal,
+        min_distance: float,
+        gain: float = 1.0,
+    ):
         robot = chain.spec.robot
         self.chain = chain
         self.point_frame = robot.frame_id(point_frame, "point_frame")
         self.plane_frame = robot.frame_id(plane_frame, "plane_frame")
         self.point = np.asarray(point, dtype=float)
         normal = np.asarray(normal, dtype=float)
-        if self.point.shape != (3,) or normal.shape != (3,) or not np.all(np.isfinite(normal)) or np.linalg.norm(normal) < 1e-9:
+        if (
+            self.point.shape != (3,)
+            or normal.shape != (3,)
+            or not np.all(np.isfinite(normal))
+            or np.linalg.norm(normal) < 1e-9
+        ):
             raise TaskSpecError(f"normal: {normal!r} must be a finite, nonzero 3-vector (point {point!r} a 3-vector)")
         self.normal = normal / np.linalg.norm(normal)
         if not (math.isfinite(min_distance) and min_distance >= 0):
