@@ -14,7 +14,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("mobitasc.experiments.episode:main", "run the pick-and-place scenario in simulation and write its results"),
     "demo": ("mobitasc.experiments.demo:main", "kinematic demo: the arm holds the TCP over the moving plate"),
-    "estimate": ("mobitasc.estimation.cli:main", "estimate the base pose from a recorded sensor log"),
+    "estimate": ("mobitasc.experiments.estimate:main", "estimate the base pose from a recorded sensor log"),
     "experiment": ("mobitasc.experiments.estimation:main", "run an experiment (estimation: the paper's Fig. 6)"),
     "campaign": ("mobitasc.experiments.campaign:main", "run many randomized episodes and summarize them"),
 }

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mobitasc.experiments.scenario import StrategyConfig
 from mobitasc.spatial import wrap_angle
+from mobitasc.strategy.config import StrategyConfig
 from mobitasc.strategy.tasks import hold_all, pick_controller, place_controller
 from mobitasc.task import TaskController
 

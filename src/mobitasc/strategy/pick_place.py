@@ -50,9 +50,9 @@ import math
 import numpy as np
 
 from mobitasc.estimation.tracker import EstimatorTracker
-from mobitasc.experiments.scenario import StrategyConfig
 from mobitasc.interface import Feedback
 from mobitasc.loop import Decision, Status
+from mobitasc.strategy.config import StrategyConfig
 from mobitasc.strategy.joint_goals import JointGoals, unwrapped
 from mobitasc.strategy.knowledge import WorldKnowledge
 from mobitasc.strategy.moves import MinJerk, paced

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mobitasc.experiments.scenario import StrategyConfig
+from mobitasc.strategy.config import StrategyConfig
 
 
 class SafetyMonitor:

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mobitasc.experiments.scenario import StrategyConfig
 from mobitasc.robots import ARM_JOINTS
+from mobitasc.strategy.config import StrategyConfig
 from mobitasc.task import ImpedanceConstraint, PIConstraint, TaskController, TaskSpec
 from mobitasc.task.objectives import Manipulability, PlaneClearance, PreferredPosture
 from mobitasc.task.presets import shelf_corner_task
