@@ -68,7 +68,9 @@ def test_a_cycle_hands_the_controller_the_base_only_when_the_task_uses_it():
     records = []
     for k in range(3):
         command, record = cycle(Feedback(time=0.004 * k, q=q, measurements=[]), base, strategy, 0.004)
-        records.append((command, record))
+        # The record's arrays are the live buffers: whoever keeps one copies them.
+        assert record.chi_u is base.chi_u
+        records.append((command, record._replace(yd_dot=record.yd_dot.copy(), contact_force=record.contact_force.copy())))
     (_, chi_u, chi_u_dot, f1, dt), (_, no_base, no_rate, no_force, _) = controller.calls
     assert chi_u is base.chi_u and chi_u_dot is base.chi_u_dot and f1 is force and dt == 0.004
     assert no_base is None and no_rate is None and no_force is None
@@ -81,10 +83,7 @@ def test_a_cycle_hands_the_controller_the_base_only_when_the_task_uses_it():
     assert [c.gripper_on for c, _ in records] == [False, True, False]
     assert [r.phase for _, r in records] == ["step 1", "step 2", "step 3"] and records[2][1].finished
     assert base.updates == [0.0, 0.004, 0.008]
-    # The record holds copies: the strategy's buffers may change after the cycle.
     np.testing.assert_array_equal(records[0][1].contact_force, np.ones(3))
-    base.chi_u[:] = 0.0
-    assert records[0][1].chi_u.tolist() == [0.4, 0.2, 0.1]
 
 
 class _Recording:

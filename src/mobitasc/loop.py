@@ -47,7 +47,8 @@ class Status(NamedTuple):
 
 
 class CycleRecord(NamedTuple):
-    """One cycle, as decided (copies, kept by whoever receives it)."""
+    """One cycle, as decided. Arrays are views of the strategy's and the tracker's buffers, valid until
+    the next cycle (as :class:`~mobitasc.task.CycleResult`'s): a log that keeps them copies them."""
 
     time: float  # s, of the feedback the cycle decided on
     phase: Any
@@ -108,11 +109,11 @@ def cycle(feedback: Feedback, base: BaseTracker, strategy: Strategy, dt: float) 
         status.phase,
         status.paper_state,
         status.can,
-        status.contact_force.copy(),
-        result.yd_dot.copy() if result is not None and decision.uses_base else _NO_RATES,
-        base.chi_u.copy(),
-        base.chi_u_dot.copy(),
-        base.estimate.copy(),
+        status.contact_force,
+        result.yd_dot if result is not None and decision.uses_base else _NO_RATES,
+        base.chi_u,
+        base.chi_u_dot,
+        base.estimate,
         base.state if base.refreshed else None,
         status.finished,
         status.outcome,

@@ -49,9 +49,13 @@ _tighten = choose(tighten_bounds_kernel, tighten_bounds)
 
 def intersect_bounds(limits, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
     """lower, upper = the tightest of every limit's velocity bounds at q (unbounded without limits)."""
-    lower.fill(-_UNBOUNDED)
-    upper.fill(_UNBOUNDED)
-    for limit in limits or ():
+    if not limits:
+        lower.fill(-_UNBOUNDED)
+        upper.fill(_UNBOUNDED)
+        return
+    first = limits[0].bounds(q)
+    lower[:], upper[:] = first.lower, first.upper
+    for limit in limits[1:]:
         bounds = limit.bounds(q)
         _tighten(lower, upper, bounds.lower, bounds.upper)
 

@@ -200,8 +200,7 @@ class PickAndPlace:
         if self.move is not None:
             self.move_speed = paced(self.move_speed, controller.solver.softened, self.dt)
             controller.constraints.track(*self.move.at(t, self.move_speed))
-        force = self.sensing.force_on_f2 if phase in CONTACT_PHASES else None
-        return Decision(controller, uses_base=controller is self.place, force=force)
+        return self._decision
 
     def conclude(self, feedback: Feedback, result: CycleResult | None) -> Status:
         """The transitions, on the solved task's outputs (``result``; None after a joint-space move)."""
@@ -209,7 +208,7 @@ class PickAndPlace:
         if result is None:
             if self.move.done() and np.abs(feedback.q - self.move.goal).max() < 0.01:
                 self._enter(Phase.PICK_DESCEND if phase == Phase.RETURN else Phase.APPROACH, feedback)
-            return self._status()
+            return self._status
         self.last = result
         elapsed = t - self.phase_start
         outputs = result.y
@@ -262,18 +261,7 @@ class PickAndPlace:
             else:
                 self.outcome = "ok"
                 self._enter(Phase.DONE, feedback)
-        return self._status()
-
-    def _status(self) -> Status:
-        return Status(
-            self.phase,
-            self.paper_state,
-            self.current.index,
-            self.sensing.contact_force,
-            self.gripper_on,
-            self.finished,
-            self.outcome,
-        )
+        return self._status
 
     # --- the states ---------------------------------------------------------------------
     def _begin_can(self, index: int, t: float) -> None:
@@ -285,7 +273,17 @@ class PickAndPlace:
         self.transitions.append((t, phase.value))
         log.info("t=%.3f can %d: %s", t, self.current.index if self.current else -1, phase.value)
         self.phase, self.phase_start, self.paper_state = phase, t, PAPER_STATE[phase]
-        s = self.strategy
+        self._set_up(phase, feedback)
+        # What a task-space cycle decides, and the status, change only here (built once per state).
+        force = self.sensing.force_on_f2 if phase in CONTACT_PHASES else None
+        self._decision = Decision(self.active, uses_base=self.active is self.place, force=force)
+        self._status = Status(
+            phase, self.paper_state, self.current.index, self.sensing.contact_force, self.gripper_on, self.finished, self.outcome
+        )
+
+    def _set_up(self, phase: Phase, feedback: Feedback) -> None:
+        """The constraints and the move of the state just entered."""
+        t, s = feedback.time, self.strategy
         if phase == Phase.SAFE_HOLD:
             # Stop searching and rise a little with the task that was running (the can stays held).
             y = self._outputs(self.active, feedback)

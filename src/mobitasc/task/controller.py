@@ -150,14 +150,14 @@ class TaskController:
                 raise TaskSpecError(
                     f"chi_u: expected {self._chi_u_shape[0]} uncertainty coordinates ({', '.join(self.spec.uncertain_joints)}), got None"
                 )
-        elif np.shape(chi_u) != self._chi_u_shape:
+        elif getattr(chi_u, "shape", None) != self._chi_u_shape:
             self._check("chi_u", chi_u, self._chi_u_shape, "uncertainty coordinates")
-        if chi_u_dot is not None and np.shape(chi_u_dot) != self._chi_u_shape:
+        if chi_u_dot is not None and getattr(chi_u_dot, "shape", None) != self._chi_u_shape:
             self._check("chi_u_dot", chi_u_dot, self._chi_u_shape, "uncertainty coordinate rates")
         if force is None:
             if self.constraints.needs_force:
                 raise TaskSpecError("force: expected one force per output, got None while a ForceConstraint is on")
-        elif np.shape(force) != self._output_shape:
+        elif getattr(force, "shape", None) != self._output_shape:
             self._check("force", force, self._output_shape, "forces along the outputs")
         q_full = self.chain.full_configuration(q, chi_u)
         if not _finite(
