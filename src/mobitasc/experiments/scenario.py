@@ -19,6 +19,8 @@ import dataclasses
 import importlib.resources
 import math
 import pathlib
+import re
+import stat
 import types
 import typing
 
@@ -63,6 +65,78 @@ SHORTCUTS = {
 }
 
 
+# A scenario file is a page of settings; anything far larger is a wrong path (a log, a device).
+MAX_SCENARIO_BYTES = 1 << 20
+
+
+class ScenarioLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, made strict where silence would hide a mistake: a key written twice in
+    one mapping is an error (plain PyYAML keeps the last), and ``1e7`` or ``1.5e3`` is a number as in
+    YAML 1.2 (YAML 1.1 reads an exponent without a dot or sign as text)."""
+
+    def construct_mapping(self, node, deep=False):
+        first_lines = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # '<<: *defaults' may be overridden by the keys written beside it
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = first_lines.get(key)
+            except TypeError:
+                continue  # an unhashable key: SafeLoader's own check reports it
+            if first is not None:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (first at line {first})", key_node.start_mark
+                )
+            first_lines[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep)
+
+
+ScenarioLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"),
+)
+
+
+def _yaml_problem(error: yaml.YAMLError) -> str:
+    """A YAML error on one line: where (line, column) and what, without PyYAML's source excerpt."""
+    mark = getattr(error, "problem_mark", None)
+    problem = getattr(error, "problem", None)
+    if mark is None or problem is None:
+        return " ".join(str(error).split())
+    context = getattr(error, "context", None)
+    return f"line {mark.line + 1}, column {mark.column + 1}: {problem}{f' ({context})' if context else ''}"
+
+
+def _read_document(path: pathlib.Path) -> typing.Any:
+    """The YAML document of a scenario file; ScenarioError naming the file for anything that is not
+    a readable, regular, UTF-8 file holding one valid YAML document."""
+    where = f"scenario file {str(path)!r}"
+    try:
+        info = path.stat()
+        if stat.S_ISDIR(info.st_mode):
+            raise ScenarioError(f"{where}: is a directory; expected a YAML file")
+        if not stat.S_ISREG(info.st_mode):  # a pipe or device could block or never end
+            raise ScenarioError(f"{where}: not a regular file")
+        if info.st_size > MAX_SCENARIO_BYTES:
+            raise ScenarioError(f"{where}: {info.st_size} bytes; a scenario file has at most {MAX_SCENARIO_BYTES}")
+        data = path.read_bytes()
+    except OSError as error:
+        raise ScenarioError(f"{where}: {error.strerror or error}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        line = data.count(b"\n", 0, error.start) + 1
+        raise ScenarioError(
+            f"{where}: not UTF-8 text: byte 0x{data[error.start]:02x} at byte offset {error.start} (line {line})"
+        ) from None
+    try:
+        return yaml.load(text, Loader=ScenarioLoader)
+    except yaml.YAMLError as error:
+        raise ScenarioError(f"{where}: not valid YAML: {_yaml_problem(error)}") from None
+
+
 def default_scenario_path() -> pathlib.Path:
     return pathlib.Path(str(importlib.resources.files("mobitasc").joinpath("scenarios", "default.yaml")))
 
@@ -87,6 +161,8 @@ def _expand(key: str, value) -> tuple[str, typing.Any]:
 
 def _merge(base: dict, update: dict, where: str = "") -> None:
     for key, value in update.items():
+        if not isinstance(key, str):
+            raise ScenarioError(f"{where}{key!r}: unknown key; allowed here: {', '.join(base)}")
         if where == "":
             key, value = _expand(key, value)
             if "." in key:  # a shortcut expanded to a nested key
@@ -112,9 +188,9 @@ def _set_path(tree: dict, key: str, value) -> None:
         if depth == len(parts) - 1:
             if isinstance(node[part], dict) and not isinstance(value, dict):
                 raise ScenarioError(f"{key}: is a section; set one of its keys: {', '.join(node[part])}")
-            if isinstance(value, dict):
+            if isinstance(node[part], dict):
                 _merge(node[part], value, key + ".")
-            else:
+            else:  # a wrong-typed value (a mapping for a number) is named when the field is built
                 node[part] = value
         else:
             node = node[part]
@@ -140,6 +216,8 @@ def _coerce(value, hint, key: str):
             raise ScenarioError(f"{key}: expected a number, got {value!r}")
         return float(value)
     if hint is int:
+        if isinstance(value, float) and value.is_integer():
+            return int(value)  # 1e3 or 1.0e7: a whole number, written as YAML writes a float
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(f"{key}: expected an integer, got {value!r}")
         return value
@@ -192,14 +270,9 @@ def parse_override(text: str) -> tuple[str, typing.Any]:
     if not sep or not key.strip():
         raise ScenarioError(f"--set {text!r}: expected key.path=value")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = yaml.load(raw, Loader=ScenarioLoader) if raw.strip() else ""
     except yaml.YAMLError as error:
-        raise ScenarioError(f"{key.strip()}: cannot read value {raw!r}: {error}") from None
-    if isinstance(value, str):
-        try:  # YAML 1.1 reads 1e-6 (no dot) as text; a number is meant
-            value = float(value)
-        except ValueError:
-            pass
+        raise ScenarioError(f"{key.strip()}: cannot read value {raw!r}: {_yaml_problem(error)}") from None
     return key.strip(), value
 
 
@@ -209,12 +282,8 @@ def load_scenario(
     """The scenario of a YAML file (the shipped default when None) with ``--set`` overrides."""
     tree = to_dict(Scenario())
     path = default_scenario_path() if path is None else pathlib.Path(path)
-    try:
-        document = yaml.safe_load(path.read_text()) or {}
-    except OSError as error:
-        raise ScenarioError(f"scenario file {str(path)!r}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise ScenarioError(f"scenario file {str(path)!r}: not valid YAML: {error}") from None
+    document = _read_document(path)
+    document = {} if document is None else document
     if not isinstance(document, dict):
         raise ScenarioError(f"scenario file {str(path)!r}: expected a mapping of sections at the top level")
     _merge(tree, document)

@@ -130,9 +130,12 @@ class WheelEncoderConfig:
     delay: float = bounded(0.01, 0.0, 0.5, "s", "capture to arrival")
     speed_noise: float = bounded(0.01, 0.0, 1.0, "rad/s", "wheel speed noise std")
     steer_noise: float = bounded(0.002, 0.0, 0.2, "rad", "steering angle noise std")
-    counts_per_rev: int = bounded(8192, 0, 1e7, "", "drive encoder counts per wheel revolution (0: no quantization)")
+    # Up to 2**24: absolute encoders reach 23-24 bits; interpolated incremental ones, millions of counts.
+    counts_per_rev: int = bounded(
+        8192, 0, 2**24, "", "drive encoder counts per wheel revolution (0: no quantization)", integer=True
+    )
     steer_counts_per_rev: int = bounded(
-        16384, 0, 1e7, "", "steering encoder counts per revolution (0: no quantization)"
+        16384, 0, 2**24, "", "steering encoder counts per revolution (0: no quantization)", integer=True
     )
     radius_error: float = bounded(
         0.002, 0.0, 0.1, "", "relative std of each wheel's true radius against the nominal (a scale bias)"
