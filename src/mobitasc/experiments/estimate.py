@@ -35,17 +35,34 @@ class EstimateArgs:
     """Initial (x, y, psi) in m and rad at the first capture time; default: the first camera frame."""
 
 
+def _file_problem(what: str, path: pathlib.Path, error: Exception) -> str:
+    """One line naming the argument and file that could not be read or written, and why."""
+    if isinstance(error, UnicodeDecodeError):
+        return f"{what} {str(path)!r}: not UTF-8 text ({error.reason})"
+    if isinstance(error, OSError):
+        return f"{what} {str(path)!r}: {error.strerror or error}"
+    return str(error)  # ConfigError and LogFormatError name the file themselves
+
+
 def main(argv: list[str]) -> int:
     args = tyro.cli(EstimateArgs, args=argv, prog="mobitasc estimate")
     try:
         config = EstimatorConfig.from_yaml(args.config) if args.config is not None else EstimatorConfig()
+    except (ConfigError, OSError, UnicodeDecodeError) as error:
+        print(f"mobitasc estimate: {_file_problem('config', args.config, error)}", file=sys.stderr)
+        return 2
+    try:
         measurements = read_log(args.log)
-    except (ConfigError, LogFormatError, OSError) as error:
-        print(f"mobitasc estimate: {error}", file=sys.stderr)
+    except (LogFormatError, OSError, UnicodeDecodeError) as error:
+        print(f"mobitasc estimate: {_file_problem('log', args.log, error)}", file=sys.stderr)
         return 2
     stats = EstimatorStats()
     rows = estimate_log(measurements, args.method, config, initial_pose=args.initial_pose, stats=stats)
-    write_estimates(args.out, rows)
+    try:
+        write_estimates(args.out, rows)
+    except OSError as error:
+        print(f"mobitasc estimate: {_file_problem('out', args.out, error)}", file=sys.stderr)
+        return 2
     rejected = {reason: count for reason, count in stats.rejected.items() if count}
     print(
         f"mobitasc estimate: {len(measurements)} measurements, {len(rows)} estimates -> {args.out}; "

@@ -248,8 +248,11 @@ def run(args: EstimationArgs) -> dict:
             f"duration: {args.duration} s ends before the first constant-velocity cruise at {path.cycle_start:.2f} s"
         )
     out = args.out or pathlib.Path("runs") / f"estimation-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-    out.mkdir(parents=True, exist_ok=True)
-    save_scenario(scenario, out / "scenario.yaml")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        save_scenario(scenario, out / "scenario.yaml")
+    except OSError as error:  # a file in the way, a read-only place, /proc
+        raise ScenarioError(f"out {str(out)!r}: cannot write there: {error.strerror or error}") from None
     runs = [run_method(scenario, method, args) for method in args.methods]
     for r in runs:
         # Every scored sample must come from a running estimator (NaN estimates otherwise).
