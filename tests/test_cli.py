@@ -1,4 +1,5 @@
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -31,3 +32,85 @@ def test_console_script_help():
         [sys.executable, "-m", "mobitasc.cli", "--help"], capture_output=True, text=True, check=True
     )
     assert "run" in result.stdout
+
+
+def _bad_scenarios(tmp_path):
+    """(name, path, what the message must say) for each kind of unusable scenario file."""
+    tmp_path.joinpath("folder").mkdir()
+    tmp_path.joinpath("latin1.yaml").write_bytes(b"seed: 1 # caf\xe9\n")
+    tmp_path.joinpath("twice.yaml").write_text("sim:\n  camera:\n    rate: 5\n    rate: 6\n")
+    return {
+        "missing": (tmp_path / "missing.yaml", "No such file or directory"),
+        "directory": (tmp_path / "folder", "is a directory"),
+        "unreadable": (pathlib.Path("/proc/self/mem"), "Input/output error"),
+        "non-utf8": (tmp_path / "latin1.yaml", "not UTF-8 text: byte 0xe9 at byte offset 13 (line 1)"),
+        "duplicate": (tmp_path / "twice.yaml", "line 4, column 5: duplicate key 'rate' (first at line 3)"),
+    }
+
+
+COMMAND_LINES = {
+    "run": lambda scenario, out: ["run", str(scenario), "--out", str(out)],
+    "campaign": lambda scenario, out: ["campaign", str(scenario), "--episodes", "1", "--out", str(out)],
+    "experiment": lambda scenario, out: ["experiment", "estimation", "--scenario", str(scenario), "--out", str(out)],
+}
+
+
+def _one_line_error(capsys, argv) -> str:
+    assert cli.main(argv) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+@pytest.mark.parametrize("command", COMMAND_LINES)
+@pytest.mark.parametrize("kind", ["missing", "directory", "unreadable", "non-utf8", "duplicate"])
+def test_an_unusable_scenario_file_is_one_line_naming_it(command, kind, tmp_path, capsys):
+    path, message = _bad_scenarios(tmp_path)[kind]
+    line = _one_line_error(capsys, COMMAND_LINES[command](path, tmp_path / "out"))
+    assert f"scenario file {str(path)!r}" in line and message in line
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+@pytest.mark.parametrize("command", COMMAND_LINES)
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("camera.rate={a: 1}", "sim.camera.rate: expected a number, got {'a': 1}"),
+        ("cans.count=[2]", "sim.scene.cans.count: expected an integer, got [2]"),
+        ("sim.camera=5", "sim.camera: is a section"),
+        ("camera.rate=[", "camera.rate: cannot read value '[': line 1, column 2"),
+    ],
+)
+def test_a_wrong_typed_override_is_one_line_naming_the_key(command, override, message, tmp_path, capsys):
+    argv = [arg for arg in COMMAND_LINES[command]("x", tmp_path / "out") if arg not in ("x", "--scenario")]
+    line = _one_line_error(capsys, [*argv, "--set", override])
+    assert message in line
+
+
+def test_estimate_names_the_file_it_cannot_use(tmp_path, capsys):
+    log = tmp_path / "log.csv"
+    log.write_text("sensor,t_capture,t_arrival,a,b,c\nimu,0.0,0.0,0,0,0\ncamera,0.0,0.01,0,0,0\n")
+    tmp_path.joinpath("latin1.csv").write_bytes(b"sensor,t_capture\ncaf\xe9\n")
+    tmp_path.joinpath("latin1.yaml").write_bytes(b"q_ba: 1 # caf\xe9\n")
+    cases = [
+        ([str(tmp_path / "latin1.csv"), "--out", str(tmp_path / "e.csv")], "log", "latin1.csv", "not UTF-8 text"),
+        (
+            [str(log), "--out", str(tmp_path / "e.csv"), "--config", str(tmp_path / "latin1.yaml")],
+            "config",
+            "latin1.yaml",
+            "UTF-8",
+        ),
+        ([str(log), "--out", str(tmp_path)], "out", str(tmp_path), "Is a directory"),
+        ([str(log), "--out", str(log / "e.csv")], "out", "e.csv", "Not a directory"),
+    ]
+    for argv, what, name, message in cases:
+        line = _one_line_error(capsys, ["estimate", *argv])
+        assert line.startswith(f"mobitasc estimate: {what} '") and name in line and message in line, line
+
+
+def test_experiment_names_an_out_it_cannot_write(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("mine\n")
+    line = _one_line_error(capsys, ["experiment", "estimation", "--out", str(blocker / "run")])
+    assert f"out {str(blocker / 'run')!r}: cannot write there: Not a directory" in line
+    assert blocker.read_text() == "mine\n"
