@@ -206,3 +206,11 @@ def test_a_file_without_read_permission_is_named(tmp_path):
 def _write(path, data: bytes):
     path.write_bytes(data)
     return path
+
+
+def test_an_unknown_key_in_a_file_names_the_file_and_the_key(tmp_path):
+    path = tmp_path / "typo.yaml"
+    path.write_text("sim:\n  camera:\n    rat: 5\n")
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(path)
+    assert str(error.value).startswith(f"scenario file {str(path)!r}: sim.camera.rat: unknown key; allowed here: rate")

@@ -286,7 +286,10 @@ def load_scenario(
     document = {} if document is None else document
     if not isinstance(document, dict):
         raise ScenarioError(f"scenario file {str(path)!r}: expected a mapping of sections at the top level")
-    _merge(tree, document)
+    try:
+        _merge(tree, document)
+    except ScenarioError as error:  # an unknown key or a value where a section belongs: in this file
+        raise ScenarioError(f"scenario file {str(path)!r}: {error}") from None
     for text in overrides:
         key, value = parse_override(text)
         key, value = _expand(key, value)
