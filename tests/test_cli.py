@@ -96,7 +96,7 @@ def test_estimate_names_the_file_it_cannot_use(tmp_path, capsys):
         ([str(tmp_path / "latin1.csv"), "--out", str(tmp_path / "e.csv")], "log", "latin1.csv", "not UTF-8 text"),
         (
             [str(log), "--out", str(tmp_path / "e.csv"), "--config", str(tmp_path / "latin1.yaml")],
-            "config",
+            "estimator config",
             "latin1.yaml",
             "UTF-8",
         ),

@@ -70,7 +70,9 @@ def test_a_cycle_hands_the_controller_the_base_only_when_the_task_uses_it():
         command, record = cycle(Feedback(time=0.004 * k, q=q, measurements=[]), base, strategy, 0.004)
         # The record's arrays are the live buffers: whoever keeps one copies them.
         assert record.chi_u is base.chi_u
-        records.append((command, record._replace(yd_dot=record.yd_dot.copy(), contact_force=record.contact_force.copy())))
+        records.append(
+            (command, record._replace(yd_dot=record.yd_dot.copy(), contact_force=record.contact_force.copy()))
+        )
     (_, chi_u, chi_u_dot, f1, dt), (_, no_base, no_rate, no_force, _) = controller.calls
     assert chi_u is base.chi_u and chi_u_dot is base.chi_u_dot and f1 is force and dt == 0.004
     assert no_base is None and no_rate is None and no_force is None

@@ -34,8 +34,8 @@ class Range:
 
     def allowed(self) -> str:
         kind = "a whole number" if self.integer else "a number"
-        low = f"{'(' if self.low_open else '['}{self.low:g}"
-        high = f"{self.high:g}{')' if self.high_open or math.isinf(self.high) else ']'}"
+        low = f"{'(' if self.low_open else '['}{self.low:.12g}"
+        high = f"{self.high:.12g}{')' if self.high_open or math.isinf(self.high) else ']'}"
         return f"{kind} in {low}, {high}{' ' + self.unit if self.unit else ''}"
 
     def contains(self, value) -> bool:

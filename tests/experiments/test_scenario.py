@@ -8,13 +8,13 @@ import pytest
 import yaml
 
 from mobitasc.experiments.scenario import (
-    MAX_SCENARIO_BYTES,
     Scenario,
     ScenarioError,
     load_scenario,
     save_scenario,
     to_dict,
 )
+from mobitasc.settings_file import MAX_SETTINGS_BYTES
 
 
 def test_defaults_file_and_overrides_layer_in_order(tmp_path):
@@ -185,7 +185,7 @@ def _fifo(tmp_path):
         (_fifo, "not a regular file"),
         (lambda tmp: pathlib.Path("/dev/zero"), "not a regular file"),
         (lambda tmp: pathlib.Path("/proc/self/mem"), "Input/output error"),  # unreadable, even by root
-        (lambda tmp: _write(tmp / "big.yaml", b"#" * (MAX_SCENARIO_BYTES + 1)), "bytes; a scenario file has at most"),
+        (lambda tmp: _write(tmp / "big.yaml", b"#" * (MAX_SETTINGS_BYTES + 1)), "bytes; a settings file has at most"),
     ],
 )
 def test_unusable_scenario_paths_are_named(make, message, tmp_path):

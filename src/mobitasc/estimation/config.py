@@ -17,10 +17,9 @@ import dataclasses
 import math
 import pathlib
 
-import yaml
-
 from mobitasc.errors import EstimatorError
 from mobitasc.fields import bounded, check_fields
+from mobitasc.settings_file import read_settings
 
 
 class ConfigError(EstimatorError):
@@ -102,11 +101,7 @@ class EstimatorConfig:
     @classmethod
     def from_yaml(cls, path: str | pathlib.Path) -> EstimatorConfig:
         """A configuration from a YAML file holding a flat mapping (an empty file gives the defaults)."""
-        text = pathlib.Path(path).read_text()
-        try:
-            values = yaml.safe_load(text)
-        except yaml.YAMLError as error:
-            raise ConfigError(f"{path}: not valid YAML: {error}") from error
+        values = read_settings(pathlib.Path(path), "estimator config", ConfigError)
         try:
             return cls.from_dict({} if values is None else values)
         except ConfigError as error:

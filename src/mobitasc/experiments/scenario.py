@@ -19,8 +19,6 @@ import dataclasses
 import importlib.resources
 import math
 import pathlib
-import re
-import stat
 import types
 import typing
 
@@ -29,6 +27,7 @@ import yaml
 from mobitasc.errors import ScenarioError
 from mobitasc.estimation import OOSM_METHODS, EstimatorConfig
 from mobitasc.fields import bounded, check_fields, describe, described
+from mobitasc.settings_file import StrictLoader, read_settings, yaml_problem
 from mobitasc.sim import SimConfig
 from mobitasc.strategy.config import StrategyConfig
 
@@ -65,76 +64,8 @@ SHORTCUTS = {
 }
 
 
-# A scenario file is a page of settings; anything far larger is a wrong path (a log, a device).
-MAX_SCENARIO_BYTES = 1 << 20
-
-
-class ScenarioLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, made strict where silence would hide a mistake: a key written twice in
-    one mapping is an error (plain PyYAML keeps the last), and ``1e7`` or ``1.5e3`` is a number as in
-    YAML 1.2 (YAML 1.1 reads an exponent without a dot or sign as text)."""
-
-    def construct_mapping(self, node, deep=False):
-        first_lines = {}
-        for key_node, _ in node.value:
-            if key_node.tag == "tag:yaml.org,2002:merge":
-                continue  # '<<: *defaults' may be overridden by the keys written beside it
-            key = self.construct_object(key_node, deep=True)
-            try:
-                first = first_lines.get(key)
-            except TypeError:
-                continue  # an unhashable key: SafeLoader's own check reports it
-            if first is not None:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {key!r} (first at line {first})", key_node.start_mark
-                )
-            first_lines[key] = key_node.start_mark.line + 1
-        return super().construct_mapping(node, deep)
-
-
-ScenarioLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+.0123456789"),
-)
-
-
-def _yaml_problem(error: yaml.YAMLError) -> str:
-    """A YAML error on one line: where (line, column) and what, without PyYAML's source excerpt."""
-    mark = getattr(error, "problem_mark", None)
-    problem = getattr(error, "problem", None)
-    if mark is None or problem is None:
-        return " ".join(str(error).split())
-    context = getattr(error, "context", None)
-    return f"line {mark.line + 1}, column {mark.column + 1}: {problem}{f' ({context})' if context else ''}"
-
-
 def _read_document(path: pathlib.Path) -> typing.Any:
-    """The YAML document of a scenario file; ScenarioError naming the file for anything that is not
-    a readable, regular, UTF-8 file holding one valid YAML document."""
-    where = f"scenario file {str(path)!r}"
-    try:
-        info = path.stat()
-        if stat.S_ISDIR(info.st_mode):
-            raise ScenarioError(f"{where}: is a directory; expected a YAML file")
-        if not stat.S_ISREG(info.st_mode):  # a pipe or device could block or never end
-            raise ScenarioError(f"{where}: not a regular file")
-        if info.st_size > MAX_SCENARIO_BYTES:
-            raise ScenarioError(f"{where}: {info.st_size} bytes; a scenario file has at most {MAX_SCENARIO_BYTES}")
-        data = path.read_bytes()
-    except OSError as error:
-        raise ScenarioError(f"{where}: {error.strerror or error}") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as error:
-        line = data.count(b"\n", 0, error.start) + 1
-        raise ScenarioError(
-            f"{where}: not UTF-8 text: byte 0x{data[error.start]:02x} at byte offset {error.start} (line {line})"
-        ) from None
-    try:
-        return yaml.load(text, Loader=ScenarioLoader)
-    except yaml.YAMLError as error:
-        raise ScenarioError(f"{where}: not valid YAML: {_yaml_problem(error)}") from None
+    return read_settings(path, "scenario file", ScenarioError)
 
 
 def default_scenario_path() -> pathlib.Path:
@@ -270,9 +201,9 @@ def parse_override(text: str) -> tuple[str, typing.Any]:
     if not sep or not key.strip():
         raise ScenarioError(f"--set {text!r}: expected key.path=value")
     try:
-        value = yaml.load(raw, Loader=ScenarioLoader) if raw.strip() else ""
+        value = yaml.load(raw, Loader=StrictLoader) if raw.strip() else ""
     except yaml.YAMLError as error:
-        raise ScenarioError(f"{key.strip()}: cannot read value {raw!r}: {_yaml_problem(error)}") from None
+        raise ScenarioError(f"{key.strip()}: cannot read value {raw!r}: {yaml_problem(error)}") from None
     return key.strip(), value
 
 

@@ -278,7 +278,13 @@ class PickAndPlace:
         force = self.sensing.force_on_f2 if phase in CONTACT_PHASES else None
         self._decision = Decision(self.active, uses_base=self.active is self.place, force=force)
         self._status = Status(
-            phase, self.paper_state, self.current.index, self.sensing.contact_force, self.gripper_on, self.finished, self.outcome
+            phase,
+            self.paper_state,
+            self.current.index,
+            self.sensing.contact_force,
+            self.gripper_on,
+            self.finished,
+            self.outcome,
         )
 
     def _set_up(self, phase: Phase, feedback: Feedback) -> None:
