@@ -14,6 +14,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 
 from mobitasc.io.logs.bag import TOPICS, McapLogWriter
+from mobitasc.io.logs.split_bag import bag_files
 
 NAMES = ["joint_1_l", "joint_2_l", "joint_7_l", "joint_3_l", "joint_4_l", "joint_5_l", "joint_6_l"]
 COUNTS = {"/joint_states": 50, "/imu": 40, "/odom": 7, "/ft": 33, "/tf": 11}
@@ -96,7 +97,7 @@ def _check_values(topic: str, msg, expected) -> None:
 
 def test_reads_back_with_mcap(tmp_path):
     written = _write_log(tmp_path / "run")
-    mcap_file = tmp_path / "run" / "run.mcap"
+    (mcap_file,) = bag_files(tmp_path / "run")  # 0.2 s of messages: one split
     seen = {topic: [] for topic in TOPICS}
     with open(mcap_file, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -118,7 +119,7 @@ def test_cdr_bytes_match_the_mcap_ros2_encoder(tmp_path):
     _write_log(tmp_path / "run")
     encoders = {}
     checked = Counter()
-    with open(tmp_path / "run" / "run.mcap", "rb") as f:
+    with open(bag_files(tmp_path / "run")[0], "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for schema, channel, message, msg in reader.iter_decoded_messages():
             if schema.id not in encoders:
@@ -146,7 +147,7 @@ def test_reads_back_with_rosbags_as_a_rosbag2_directory(tmp_path):
 
 def test_bare_mcap_file_reads_with_rosbags(tmp_path):
     _write_log(tmp_path / "run")
-    with Rosbag2Reader(tmp_path / "run" / "run.mcap") as reader:
+    with Rosbag2Reader(tmp_path / "run" / "run_0.mcap") as reader:
         counts = Counter(c.topic for c, _, _ in reader.messages())
     assert dict(counts) == COUNTS
 
@@ -165,8 +166,8 @@ def test_bad_input_is_named(tmp_path):
     with McapLogWriter(tmp_path / "run") as log:
         with pytest.raises(ValueError, match=r"JointState.position must have shape \(7,\)"):
             log.write_joint_state(0.0, NAMES, np.zeros(6))
-        with pytest.raises(ValueError, match="WrenchStamped.wrench must be finite"):
-            log.write_wrench(0.0, [np.nan] * 6)
+        with pytest.raises(ValueError, match=r"WrenchStamped.wrench must have shape \(6,\)"):
+            log.write_wrench(0.0, [np.nan] * 5)
         with pytest.raises(ValueError, match="unit quaternion"):
             log.write_tf(0.0, [("world", "base", [0, 0, 0], [0, 0, 0, 2])])
         with pytest.raises(ValueError, match="must be >= 0 for a ROS stamp"):

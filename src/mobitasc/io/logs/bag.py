@@ -1,11 +1,12 @@
 """Run logs that robotics tools open: ROS 2 messages (CDR) in MCAP, inside a rosbag2 directory.
 
-:class:`McapLogWriter` writes ``<dir>/<dir name>.mcap`` and the ``metadata.yaml`` that makes the
-directory a rosbag2 bag (``ros2 bag info``, ``rosbags``' ``AnyReader``) through ``rosbags``'
-rosbag2 writer with MCAP storage; the messages are ``rosbags.typesys``' ROS 2 Humble types,
-serialized to CDR by the same type store, which also supplies each channel's schema (the full
-``.msg`` text with its dependencies). The ``.mcap`` file alone also opens in Foxglove, the ``mcap``
-CLI and ``rosbags``.
+:class:`McapLogWriter` writes a rosbag2 bag (``ros2 bag info``, ``rosbags``' ``AnyReader``) in the
+directory it is given: MCAP files ``<dir name>_<n>.mcap``, one per ``split_seconds`` of log time,
+each closed before the next opens, and the ``metadata.yaml`` listing the closed ones
+(:mod:`mobitasc.io.logs.split_bag`: a run killed at any instant leaves a bag the standard readers
+open). The messages are ``rosbags.typesys``' ROS 2 Humble types, serialized to CDR by the same type
+store, which also supplies each channel's schema (the full ``.msg`` text with its dependencies).
+Each ``.mcap`` file alone also opens in Foxglove, the ``mcap`` CLI and ``rosbags``.
 
 Topics and types::
 
@@ -17,19 +18,21 @@ Topics and types::
 
 Times ``t`` are in seconds on the run's clock; ``time_offset`` (s) is added to form the ROS
 stamps and log times (pass ``time.time()`` at the start of a run for wall-clock stamps).
-Quaternions are (x, y, z, w), as in ROS. The writer is a context manager: a run that fails with
-an exception still leaves a finished, readable log (the index and metadata are written on close).
+Quaternions are (x, y, z, w), as in ROS. Readings may be non-finite (a faulty sensor's NaN or inf is
+valid in a ROS message, and is what the controller received): they are written as they are and
+counted per topic in ``non_finite``. The writer is a context manager: a run that fails with an
+exception still leaves a finished, readable log (the open file is closed on exit).
 """
 
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
-from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+
+from mobitasc.io.logs.split_bag import SplitBagWriter
 
 __all__ = ["TOPICS", "McapLogWriter"]
 
@@ -62,7 +65,7 @@ _TFMessage = _TYPES.types["tf2_msgs/msg/TFMessage"]
 
 _PLANAR = (0, 1, 5)  # x, y, yaw rows/columns of a ROS 6x6 (x, y, z, rx, ry, rz) covariance
 _MAX_STAMP_NS = 2**31 * 1_000_000_000  # builtin_interfaces/Time counts seconds in an int32
-_ROSBAG2_VERSION = 8  # the oldest format rosbags writes (ROS 2 Jazzy's rosbag2 reads it)
+SPLIT_SECONDS = 2.0  # s of log time per MCAP file: what a kill can lose, against a file closed per split
 _NO_ORIENTATION = np.array([-1.0] + [0.0] * 8)  # Imu.orientation_covariance[0] = -1: no orientation (ROS rule)
 _EMPTY = np.empty(0)
 
@@ -70,22 +73,20 @@ _EMPTY = np.empty(0)
 class McapLogWriter:
     """Writes a run's robot and estimator data as a ROS 2 bag (MCAP storage)."""
 
-    def __init__(self, path, *, time_offset: float = 0.0):
+    def __init__(self, path, *, time_offset: float = 0.0, split_seconds: float = SPLIT_SECONDS):
         self.path = Path(path)
         if not math.isfinite(time_offset):
             raise ValueError(f"time_offset = {time_offset!r} must be finite seconds")
+        if not (math.isfinite(split_seconds) and split_seconds > 0):
+            raise ValueError(f"split_seconds = {split_seconds!r} must be positive finite seconds")
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise FileExistsError(f"log directory {self.path} exists and is not empty; a bag needs a fresh one")
-        if self.path.is_dir():
-            self.path.rmdir()  # rosbags' writer creates the bag directory itself
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._bag = Writer(self.path, version=_ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
-        self._bag.open()
-        self.mcap_path = self.path / f"{self.path.name}.mcap"
+        self._bag = SplitBagWriter(self.path, split_seconds)
         self.time_offset = time_offset
-        self.counts = {topic: 0 for topic in TOPICS}
-        self._connections = {}  # by topic, added on a topic's first message, as rosbag2 does
+        self.counts = dict.fromkeys(TOPICS, 0)
+        self.non_finite = dict.fromkeys(TOPICS, 0)  # messages with a NaN or inf value, of counts
         self._closed = False
+        self._finite = True  # the message being built has only finite values so far
 
     # -- messages ----------------------------------------------------------------------------
 
@@ -99,9 +100,9 @@ class McapLogWriter:
             _JointState(
                 header,
                 names,
-                _vec(q, n, "JointState.position"),
-                _EMPTY if qdot is None else _vec(qdot, n, "JointState.velocity"),
-                _EMPTY if effort is None else _vec(effort, n, "JointState.effort"),
+                self._vec(q, n, "JointState.position"),
+                _EMPTY if qdot is None else self._vec(qdot, n, "JointState.velocity"),
+                _EMPTY if effort is None else self._vec(effort, n, "JointState.effort"),
             ),
         )
 
@@ -122,8 +123,8 @@ class McapLogWriter:
         if orientation is None:
             quat, orient_cov = _Quaternion(0.0, 0.0, 0.0, 1.0), _NO_ORIENTATION
         else:
-            quat = _Quaternion(*_quat(orientation, "Imu.orientation"))
-            orient_cov = _cov(orientation_covariance, 3, "Imu.orientation_covariance")
+            quat = _Quaternion(*self._quat(orientation, "Imu.orientation"))
+            orient_cov = self._cov(orientation_covariance, 3, "Imu.orientation_covariance")
         self._write(
             "/imu",
             header,
@@ -131,10 +132,10 @@ class McapLogWriter:
                 header,
                 quat,
                 orient_cov,
-                _Vector3(*_vec(angular_velocity, 3, "Imu.angular_velocity")),
-                _cov(angular_velocity_covariance, 3, "Imu.angular_velocity_covariance"),
-                _Vector3(*_vec(linear_acceleration, 3, "Imu.linear_acceleration")),
-                _cov(linear_acceleration_covariance, 3, "Imu.linear_acceleration_covariance"),
+                _Vector3(*self._vec(angular_velocity, 3, "Imu.angular_velocity")),
+                self._cov(angular_velocity_covariance, 3, "Imu.angular_velocity_covariance"),
+                _Vector3(*self._vec(linear_acceleration, 3, "Imu.linear_acceleration")),
+                self._cov(linear_acceleration_covariance, 3, "Imu.linear_acceleration_covariance"),
             ),
         )
 
@@ -154,12 +155,12 @@ class McapLogWriter:
         """Pose in ``frame_id`` and body twist in ``child_frame_id``; covariances 6x6 (x, y, z, rx, ry, rz)."""
         header = self._header(t, frame_id)
         pose = _Pose(
-            _Point(*_vec(position, 3, "Odometry.pose.position")),
-            _Quaternion(*_quat(orientation, "Odometry.pose.orientation")),
+            _Point(*self._vec(position, 3, "Odometry.pose.position")),
+            _Quaternion(*self._quat(orientation, "Odometry.pose.orientation")),
         )
         twist = _Twist(
-            _Vector3(*_vec(linear_velocity, 3, "Odometry.twist.linear")),
-            _Vector3(*_vec(angular_velocity, 3, "Odometry.twist.angular")),
+            _Vector3(*self._vec(linear_velocity, 3, "Odometry.twist.linear")),
+            _Vector3(*self._vec(angular_velocity, 3, "Odometry.twist.angular")),
         )
         self._write(
             "/odom",
@@ -167,8 +168,8 @@ class McapLogWriter:
             _Odometry(
                 header,
                 child_frame_id,
-                _PoseWithCovariance(pose, _cov(pose_covariance, 6, "Odometry.pose.covariance")),
-                _TwistWithCovariance(twist, _cov(twist_covariance, 6, "Odometry.twist.covariance")),
+                _PoseWithCovariance(pose, self._cov(pose_covariance, 6, "Odometry.pose.covariance")),
+                _TwistWithCovariance(twist, self._cov(twist_covariance, 6, "Odometry.twist.covariance")),
             ),
         )
 
@@ -184,10 +185,10 @@ class McapLogWriter:
         child_frame_id: str = "base_link",
     ) -> None:
         """A base estimate (x, y, psi) with its 3x3 covariance, and optionally the body twist (vx, vy, wz)."""
-        x, y, psi = _vec(pose, 3, "planar pose (x, y, psi)")
-        vx, vy, wz = (0.0, 0.0, 0.0) if twist is None else _vec(twist, 3, "planar twist (vx, vy, wz)")
-        pose_cov = _planar_cov(pose_covariance, "planar pose covariance")
-        twist_cov = None if twist_covariance is None else _planar_cov(twist_covariance, "planar twist covariance")
+        x, y, psi = self._vec(pose, 3, "planar pose (x, y, psi)")
+        vx, vy, wz = (0.0, 0.0, 0.0) if twist is None else self._vec(twist, 3, "planar twist (vx, vy, wz)")
+        pose_cov = self._planar_cov(pose_covariance, "planar pose covariance")
+        twist_cov = None if twist_covariance is None else self._planar_cov(twist_covariance, "planar twist covariance")
         self.write_odometry(
             t,
             (x, y, 0.0),
@@ -203,7 +204,7 @@ class McapLogWriter:
     def write_wrench(self, t: float, wrench, frame_id: str = "ft_sensor") -> None:
         """F/T reading (fx, fy, fz, tx, ty, tz) in N and N m."""
         header = self._header(t, frame_id)
-        fx, fy, fz, tx, ty, tz = _vec(wrench, 6, "WrenchStamped.wrench")
+        fx, fy, fz, tx, ty, tz = self._vec(wrench, 6, "WrenchStamped.wrench")
         self._write("/ft", header, _WrenchStamped(header, _Wrench(_Vector3(fx, fy, fz), _Vector3(tx, ty, tz))))
 
     def write_tf(self, t: float, transforms) -> None:
@@ -214,8 +215,8 @@ class McapLogWriter:
                 _Header(stamp, str(parent)),
                 str(child),
                 _Transform(
-                    _Vector3(*_vec(translation, 3, f"TFMessage.transforms[{i}].translation")),
-                    _Quaternion(*_quat(rotation, f"TFMessage.transforms[{i}].rotation")),
+                    _Vector3(*self._vec(translation, 3, f"TFMessage.transforms[{i}].translation")),
+                    _Quaternion(*self._quat(rotation, f"TFMessage.transforms[{i}].rotation")),
                 ),
             )
             for i, (parent, child, translation, rotation) in enumerate(transforms)
@@ -225,13 +226,11 @@ class McapLogWriter:
     # -- lifetime ----------------------------------------------------------------------------
 
     def close(self) -> None:
-        """Finish the MCAP file (index, statistics) and write the rosbag2 ``metadata.yaml``."""
+        """Finish the open MCAP file (index, statistics) and list it in the rosbag2 ``metadata.yaml``."""
         if self._closed:
             return
         self._closed = True
         self._bag.close()
-        with open(self.mcap_path, "rb") as finished:  # on disk before the run reports success
-            os.fsync(finished.fileno())
 
     def __enter__(self) -> McapLogWriter:
         return self
@@ -244,6 +243,7 @@ class McapLogWriter:
     def _header(self, t: float, frame_id: str):
         if not (isinstance(t, (int, float, np.floating)) and math.isfinite(t)):
             raise ValueError(f"time t = {t!r} must be finite seconds")
+        self._finite = True
         ns = round((t + self.time_offset) * 1e9)
         if not 0 <= ns < _MAX_STAMP_NS:
             raise ValueError(
@@ -255,27 +255,42 @@ class McapLogWriter:
         """Serialize ``message`` and log it at its header's stamp."""
         if self._closed:
             raise RuntimeError(f"log {self.path} is closed")
-        connection = self._connections.get(topic)
-        if connection is None:
-            connection = self._connections[topic] = self._bag.add_connection(topic, TOPICS[topic], typestore=_TYPES)
         ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-        self._bag.write(connection, ns, _TYPES.serialize_cdr(message, TOPICS[topic]))
+        self._bag.write(topic, TOPICS[topic], _TYPES, ns, _TYPES.serialize_cdr(message, TOPICS[topic]))
         self.counts[topic] += 1
+        self.non_finite[topic] += not self._finite
+
+    # Every message's values pass through these: a non-finite one marks the message (its header,
+    # made first, resets the mark; what a composite writer checks reaches the message it writes).
+
+    def _vec(self, values, n: int, name: str) -> np.ndarray:
+        return self._seen(_vec(values, n, name))
+
+    def _quat(self, values, name: str) -> np.ndarray:
+        return self._seen(_quat(values, name))
+
+    def _cov(self, values, n: int, name: str) -> np.ndarray:
+        return self._seen(_cov(values, n, name))
+
+    def _planar_cov(self, values, name: str) -> np.ndarray:
+        return self._seen(_planar_cov(values, name))
+
+    def _seen(self, values: np.ndarray) -> np.ndarray:
+        self._finite = self._finite and bool(np.isfinite(values).all())
+        return values
 
 
 def _vec(values, n: int, name: str) -> np.ndarray:
     arr = np.array(values, dtype=np.float64)
     if arr.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite, got {arr}")
     return arr
 
 
 def _quat(values, name: str) -> np.ndarray:
     q = _vec(values, 4, f"{name} (x, y, z, w)")
     norm = math.sqrt(float(q @ q))
-    if abs(norm - 1.0) > 1e-6:
+    if abs(norm - 1.0) > 1e-6:  # a non-finite one (NaN norm) passes: a reading, counted as such
         raise ValueError(f"{name} (x, y, z, w) must be a unit quaternion, norm {norm}")
     return q
 
@@ -287,8 +302,6 @@ def _cov(values, n: int, name: str) -> np.ndarray:
     arr = np.array(values, dtype=np.float64)
     if arr.shape != (n, n):
         raise ValueError(f"{name} must have shape ({n}, {n}), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite")
     return arr.ravel()
 
 
@@ -297,8 +310,6 @@ def _planar_cov(values, name: str) -> np.ndarray:
     arr = np.asarray(values, dtype=np.float64)
     if arr.shape != (3, 3):
         raise ValueError(f"{name} must have shape (3, 3) over (x, y, psi), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite")
     full = np.zeros((6, 6))
     full[np.ix_(_PLANAR, _PLANAR)] = arr
     return full

@@ -1,0 +1,100 @@
+"""The bag is a series of closed MCAP files: a writer killed at any instant leaves one the readers open."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from mobitasc.io.logs.bag import McapLogWriter
+from mobitasc.io.logs.split_bag import bag_files
+
+
+def _mcap_messages(bag) -> list[tuple[str, int, object]]:
+    """(topic, log time, decoded message) of every closed file, checksums checked, each file in time order."""
+    messages = []
+    for path in bag_files(bag):
+        with open(path, "rb") as f:
+            reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+            listed = [(c.topic, m.log_time, msg) for _, c, m, msg in reader.iter_decoded_messages()]
+        assert [t for _, t, _ in listed] == sorted(t for _, t, _ in listed)
+        messages += listed
+    return messages
+
+
+def _rosbags_messages(bag) -> list[tuple[str, int, object]]:
+    with AnyReader([bag]) as reader:
+        return [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
+
+
+def test_a_long_log_is_split_into_closed_files_that_read_back_as_one_bag(tmp_path):
+    with McapLogWriter(tmp_path / "run", split_seconds=2.0) as log:
+        for k in range(2500):  # 10 s at 4 ms
+            log.write_wrench(0.004 * k, np.full(6, float(k)))
+    files = bag_files(tmp_path / "run")
+    assert [p.name for p in files] == [f"run_{i}.mcap" for i in range(5)]
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == sorted(["metadata.yaml", *(p.name for p in files)])
+    for messages in (_mcap_messages(tmp_path / "run"), _rosbags_messages(tmp_path / "run")):
+        assert [m.wrench.force.x for _, _, m in messages] == [float(k) for k in range(2500)]
+        assert [t for _, t, _ in messages] == [round(0.004 * k * 1e9) for k in range(2500)]
+    info = yaml.safe_load((tmp_path / "run" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["message_count"] == 2500 and [f["message_count"] for f in info["files"]] == [500] * 5
+    assert info["duration"]["nanoseconds"] == round(0.004 * 2499 * 1e9)
+
+
+def test_a_bag_with_no_message_opens_empty(tmp_path):
+    McapLogWriter(tmp_path / "run").close()
+    assert bag_files(tmp_path / "run") == []
+    assert _rosbags_messages(tmp_path / "run") == []
+
+
+_KILLED_WRITER = textwrap.dedent(
+    """
+    import os, signal, sys
+    from mobitasc.io.logs.bag import McapLogWriter
+    log = McapLogWriter(sys.argv[1], split_seconds=1.0)
+    for k in range(int(sys.argv[2])):
+        log.write_wrench(0.01 * k, [float(k)] * 6)
+    os.kill(os.getpid(), signal.SIGKILL)  # mid-file: no close, no exit handler
+    """
+)
+
+
+def test_a_killed_writer_leaves_every_closed_file_readable(tmp_path):
+    bag = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(bag), "350"], env=os.environ, check=False)
+    assert done.returncode == -signal.SIGKILL
+    # 3.5 s of messages at 1 s per file: three closed files of 100, the fourth open when killed.
+    assert [p.name for p in bag_files(bag)] == ["run_0.mcap", "run_1.mcap", "run_2.mcap"]
+    assert (bag / "run_3").is_dir() and not (bag / "run_3.mcap").exists()
+    for messages in (_mcap_messages(bag), _rosbags_messages(bag)):
+        assert [m.wrench.force.x for _, _, m in messages] == [float(k) for k in range(300)]
+
+
+def test_non_finite_readings_are_written_as_they_are_and_counted(tmp_path):
+    with McapLogWriter(tmp_path / "run") as log:
+        log.write_wrench(0.0, [math.nan, 1, 2, 3, 4, 5])
+        log.write_wrench(0.004, [0, 1, 2, 3, 4, 5])
+        log.write_imu(0.004, (0, 0, math.inf), (0, 0, 0))
+        log.write_joint_state(0.004, ["a", "b"], [0.1, -math.inf])
+        log.write_planar_odometry(0.004, (0, 0, math.nan), np.eye(3))
+        log.write_tf(0.004, [("world", "base_link", (0, 0, 0), (0, 0, 0, 1))])
+    assert log.non_finite == {"/joint_states": 1, "/imu": 1, "/odom": 1, "/ft": 1, "/tf": 0}
+    assert log.counts == {"/joint_states": 1, "/imu": 1, "/odom": 1, "/ft": 2, "/tf": 1}
+    for messages in (_mcap_messages(tmp_path / "run"), _rosbags_messages(tmp_path / "run")):
+        by_topic = {}
+        for topic, _, message in messages:
+            by_topic.setdefault(topic, []).append(message)
+        assert math.isnan(by_topic["/ft"][0].wrench.force.x) and by_topic["/ft"][1].wrench.force.x == 0
+        assert by_topic["/imu"][0].angular_velocity.z == math.inf
+        assert list(by_topic["/joint_states"][0].position) == [0.1, -math.inf]
+        assert math.isnan(by_topic["/odom"][0].pose.pose.orientation.z)
