@@ -15,22 +15,27 @@ from mobitasc.experiments.episode import BAG, run_episode
 from mobitasc.experiments.scenario import load_scenario
 from mobitasc.io.egm.process import EgmRobotProcess
 from mobitasc.io.logs.bag import TOPICS
+from mobitasc.io.logs.split_bag import bag_files
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
 SHORT = ["cans.count=1", "time_limit=5"]  # up to the transport: every topic has messages
 
 
-def _read_back(out) -> tuple[dict, dict]:
-    """Messages per topic in the run's bag, read with the mcap reader (decoded) and with rosbags, in time order."""
-    with open(out / BAG / f"{BAG}.mcap", "rb") as f:
-        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
-        messages = [(channel.topic, message.log_time) for _, channel, message, _ in reader.iter_decoded_messages()]
+def _read_back(out, topics=TOPICS) -> tuple[dict, dict]:
+    """Messages per topic in the run's bag, read with the mcap reader (decoded) and with rosbags, each file in time order."""
+    messages, read = [], []
+    for path in bag_files(out / BAG):
+        with open(path, "rb") as f:
+            reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+            listing = [(channel.topic, message.log_time) for _, channel, message, _ in reader.iter_decoded_messages()]
+        # Batches of one topic interleave in a file, not in time; a reading captured before a split
+        # lands in the next file.
+        assert [t for _, t in listing] == sorted(t for _, t in listing)
+        messages += listing
     with AnyReader([out / BAG]) as reader:
-        assert {c.topic: c.msgtype for c in reader.connections} == TOPICS
+        assert {c.topic: c.msgtype for c in reader.connections} == topics
         read = [(connection.topic, t) for connection, t, _ in reader.messages()]
-    for listing in (messages, read):  # batches of one topic interleave in the file, not in time
-        times = [t for _, t in listing]
-        assert times == sorted(times)
+    assert read == messages  # the same messages in the same order
     return dict(Counter(topic for topic, _ in messages)), dict(Counter(topic for topic, _ in read))
 
 

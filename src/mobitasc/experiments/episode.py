@@ -18,14 +18,12 @@ scenario's scene settings (:func:`knowledge_of`), not from the simulator.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import datetime
 import functools
 import json
 import logging
 import pathlib
-import shutil
 import sys
 import time
 import typing
@@ -41,7 +39,9 @@ from mobitasc.interface import Command, Feedback, RobotInterface
 from mobitasc.io.egm.faults import LinkFaultInjector
 from mobitasc.io.egm.process import EgmRobotProcess
 from mobitasc.io.logs.bag import McapLogWriter
+from mobitasc.io.logs.output_dir import CsvRowLog, OutputDirError, claim_output_dir, write_atomically
 from mobitasc.io.logs.run_log import RunLog
+from mobitasc.io.logs.split_bag import is_bag_file
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
 from mobitasc.sim import SimRobot
@@ -96,6 +96,9 @@ TRUTH_COLUMNS = (
 LINKS = ("inproc", "egm")
 ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its end
 BAG = "rosbag"  # the MCAP log's directory in the output directory
+FIGURES = ("forces.png", "velocities.png", "base_path.png")  # what plot_episode writes
+# Everything a run writes into its output directory (and the temporary files of its atomic writes).
+OUTPUT_FILES = ("scenario.yaml", "metrics.json", "log.csv", *FIGURES, BAG)
 EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
 # Feedback silent for three cycles (two lost in a row and some jitter pass): the robot is stopped.
 FEEDBACK_WATCHDOG_CYCLES = 3.25
@@ -103,6 +106,8 @@ FEEDBACK_WATCHDOG_CYCLES = 3.25
 # the cup retracted from it (lift_time) before that state began.
 SETTLE_TIME = 0.5
 _PHASE_INDEX = {phase: i for i, phase in enumerate(Phase)}  # the log's phase column
+_CONTROL_AT = [LOG_COLUMNS.index(c) for c in CONTROL_COLUMNS]  # where each source's columns go in a log row
+_TRUTH_AT = [LOG_COLUMNS.index(c) for c in TRUTH_COLUMNS[1:]]
 
 
 @njit(cache=True)
@@ -195,6 +200,10 @@ class TruthRecorder(RobotInterface):
         self._count += 1
         return feedback
 
+    def latest(self) -> np.ndarray | None:
+        """The truth row of the latest control period (TRUTH_COLUMNS), None before the first."""
+        return self._rows[self._count - 1] if self._count else None
+
     def stop(self) -> None:
         self.result()  # the truth as the episode ended, not after the halt
         self.robot.stop()
@@ -214,12 +223,21 @@ class TruthRecorder(RobotInterface):
 
 class ControlLog:
     """The loop's records as CONTROL_COLUMNS rows (stamped with the end of the cycle, as the truth
-    is), and the run's bag when it has one: a :class:`~mobitasc.loop.CycleLog`."""
+    is), and the run's bag when it has one: a :class:`~mobitasc.loop.CycleLog`.
 
-    def __init__(self, capacity: int, bag: RunLog | None):
+    With a ``csv`` log, each cycle is also written there as it ends (LOG_COLUMNS), with the truth
+    of the same control period when ``truth`` (a :meth:`TruthRecorder.latest`) has it at hand: in
+    this process; over the EGM link the truth comes back when the session ends, and the table the
+    run writes at its end fills it in."""
+
+    def __init__(self, capacity: int, bag: RunLog | None, period: float):
         self.rows = np.empty((capacity, len(CONTROL_COLUMNS)))  # one per cycle, written in place
         self.count = 0
         self.bag = bag
+        self.period = period
+        self.csv: CsvRowLog | None = None
+        self.truth: typing.Callable[[], np.ndarray | None] | None = None
+        self._row = np.full(len(LOG_COLUMNS), np.nan)  # the csv row, rebuilt each cycle
         self._phase, self._phase_index = None, 0
         self.time = 0.0  # s, of the latest feedback (where a lost link left the controller)
 
@@ -245,7 +263,19 @@ class ControlLog:
             record.yd_dot,
             record.chi_u_dot,
         )
+        if self.csv is not None:
+            self._write_row(self.rows[self.count])
         self.count += 1
+
+    def _write_row(self, control: np.ndarray) -> None:
+        row = self._row
+        row[_CONTROL_AT] = control
+        truth = None if self.truth is None else self.truth()
+        if truth is not None and round(truth[0] / self.period) == round(control[0] / self.period):
+            row[_TRUTH_AT] = truth[1:]
+        else:
+            row[_TRUTH_AT] = np.nan
+        self.csv.write(row)
 
 
 def _log_table(rows: np.ndarray, truth: SimTruth | None, period: float) -> np.ndarray:
@@ -267,15 +297,38 @@ def _unjudged(records: list[CanRecord]) -> list[dict]:
     return [{"can": record.index, "placed": None, "failure": record.failure} for record in records]
 
 
-def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str | None = None) -> dict:
+def is_output_file(entry: pathlib.Path) -> bool:
+    """Whether an entry of an output directory is one a run wrote (rosbag/: only if all it holds is the bag)."""
+    name = entry.name.removesuffix(".tmp")
+    if name not in OUTPUT_FILES:
+        return False
+    if name == BAG:
+        return entry.is_dir() and not entry.is_symlink() and all(is_bag_file(entry, e.name) for e in entry.iterdir())
+    return entry.is_file()
+
+
+def claim_output(out: pathlib.Path, force: bool = False) -> None:
+    """Raise OutputDirError unless ``out`` is or can be made an empty directory; ``force``: remove a run's files there."""
+    claim_output_dir(out, OUTPUT_FILES, is_output_file, force=force)
+
+
+def run_episode(
+    scenario: Scenario, out: pathlib.Path | None = None, link: str | None = None, *, force: bool = False
+) -> dict:
     """Run one pick-and-place episode; write DIR (metrics.json, log.csv, rosbag/, figures) when ``out`` is given.
 
     ``link`` is where the simulated robot runs: "inproc" (stepped by this loop) or "egm" (a spawned
     process behind the EGM link, in real time); None: :func:`default_link`. An episode that crashes
     or loses its link still writes what it has; its outcome starts with one of ABORTED.
+
+    ``out`` must be a new or empty directory (:func:`claim_output`, OutputDirError before anything
+    runs); ``force`` replaces a run's files in one, and nothing else. What is written survives a
+    kill at any instant: the bag in closed pieces, log.csv row by row, metrics.json whole or not at all.
     """
     link = default_link(scenario) if link is None else link
     check_link(scenario, link)
+    if out is not None:
+        claim_output(out, force)
     wall_start = time.perf_counter()
     period = scenario.sim.control_period
     if link == "egm":
@@ -300,7 +353,7 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         if link == "egm":
             robot.finish()
         raise
-    control_log = ControlLog(round(scenario.time_limit / period) + 2, None)
+    control_log = ControlLog(round(scenario.time_limit / period) + 2, None, period)
     outcome, finished_at, bag = "time limit", None, None
 
     def until(record: CycleRecord, feedback: Feedback) -> bool:
@@ -313,11 +366,11 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
 
     try:
         if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
             save_scenario(scenario, out / "scenario.yaml")
-            shutil.rmtree(out / BAG, ignore_errors=True)  # a run into the same directory replaces its results
             bag = McapLogWriter(out / BAG)
             control_log.bag = RunLog(bag, description)
+            control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
+            control_log.truth = None if link == "egm" else robot.latest
         run(robot, tracker, machine, until, control_log)
         outcome = machine.outcome if machine.finished else "time limit"
     except Exception as error:  # a crash or a lost link still leaves its log and metrics behind
@@ -330,6 +383,8 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
     finally:
         if bag is not None:
             bag.close()
+        if control_log.csv is not None:
+            control_log.csv.close()
         ending = robot.finish() if link == "egm" else None
     extra = {}
     if ending is None:
@@ -375,6 +430,7 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         "estimator_rejections": tracker.estimator.stats.total_rejected() if tracker.estimator else None,
         "transitions": machine.transitions,
         "mcap_messages": None if bag is None else dict(bag.counts),
+        "mcap_non_finite": None if bag is None else dict(bag.non_finite),  # of those, with a NaN or inf reading
         **({} if truth is None else truth.metrics),
         **extra,
     }
@@ -382,11 +438,9 @@ def run_episode(scenario: Scenario, out: pathlib.Path | None = None, link: str |
         metrics["injected_faults"] = {**metrics.get("injected_faults", {}), **ending.server_stats["lost_by_fault"]}
     metrics["success"] = metrics["cans_placed"] == metrics["cans_total"]
     if out is not None:
-        with open(out / "log.csv", "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(LOG_COLUMNS)
-            writer.writerows([f"{v:.6g}" for v in row] for row in table)
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        if control_log.csv is not None:
+            control_log.csv.replace(table)  # the truth of every cycle, also the EGM robot's
+        write_atomically(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
         if len(table):
             from mobitasc.experiments.figures import plot_episode
 
@@ -408,7 +462,10 @@ class RunArguments:
     set: typing.Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """Override a scenario value, key.path=value (repeatable), e.g. --set camera.delay=0.3."""
     out: pathlib.Path | None = None
-    """Output directory (default runs/run-<time>-seed<N>)."""
+    """Output directory (default runs/run-<time>-seed<N>); it must be new or empty unless --force."""
+    force: bool = False
+    """Write into a directory that is not empty: a run's files there (scenario.yaml, metrics.json, log.csv,
+    the figures, rosbag/) are replaced, anything else is kept."""
     link: typing.Literal["inproc", "egm"] | None = None
     """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP);
     default egm when a link fault (faults.egm_*) is enabled, else inproc."""
@@ -451,7 +508,11 @@ def main(argv: list[str] | None = None) -> int:
         print(format_scenario(scenario), end="")
         return 0
     out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
-    metrics = run_episode(scenario, out, link=link)
+    try:
+        metrics = run_episode(scenario, out, link=link, force=arguments.force)
+    except OutputDirError as error:  # raised before anything runs
+        print(f"mobitasc run: {error}", file=sys.stderr)
+        return 2
     print_summary(metrics)
     print(f"results in {out}")
     return 1 if metrics["aborted"] else 0
