@@ -1,6 +1,10 @@
 """`mobitasc run`'s MCAP log and `--link egm` (the simulated robot in a second process over UDP), end to end."""
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from collections import Counter
 
 import numpy as np
@@ -39,6 +43,7 @@ def _read_back(out, topics=TOPICS) -> tuple[dict, dict]:
     return dict(Counter(topic for topic, _ in messages)), dict(Counter(topic for topic, _ in read))
 
 
+@pytest.mark.episode
 def test_a_run_logs_every_topic_and_the_log_reads_back(tmp_path):
     metrics = run_episode(load_scenario(overrides=SHORT), tmp_path)
     counts = metrics["mcap_messages"]
@@ -53,6 +58,7 @@ def test_a_run_logs_every_topic_and_the_log_reads_back(tmp_path):
     assert 0.7 * metrics["sim_time_s"] * 100 < counts["/odom"] == counts["/tf"] <= metrics["sim_time_s"] * 100 + 1
 
 
+@pytest.mark.episode
 def test_the_odometry_carries_the_estimate_and_its_covariance(tmp_path):
     run_episode(load_scenario(overrides=SHORT), tmp_path)
     log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
@@ -68,6 +74,7 @@ def test_the_odometry_carries_the_estimate_and_its_covariance(tmp_path):
     assert [x.child_frame_id for x in tf[-1].transforms] == ["base_link", "tcp_l"]
 
 
+@pytest.mark.episode
 def test_a_crashed_run_leaves_a_readable_log(tmp_path, monkeypatch):
     decide = episode.PickAndPlace.decide
     calls = []
@@ -95,6 +102,7 @@ def one_can_both_links(tmp_path_factory):
     return runs
 
 
+@pytest.mark.episode
 def test_the_egm_link_places_the_can_as_the_in_process_run_does(one_can_both_links):
     (inproc, _), (egm, out) = one_can_both_links["inproc"], one_can_both_links["egm"]
     # The same seed: the same states in the same order and the same cans placed (judged alike on the
@@ -120,6 +128,7 @@ def test_the_egm_link_places_the_can_as_the_in_process_run_does(one_can_both_lin
     assert by_mcap == by_rosbags == egm["mcap_messages"]
 
 
+@pytest.mark.episode
 def test_a_dead_robot_process_ends_the_run_with_what_it_has(tmp_path, monkeypatch, capsys):
     exchange = EgmRobotProcess.exchange
     killed = []
@@ -158,3 +167,145 @@ def test_the_control_row_kernel_writes_the_columns_as_numpy_does():
     row = np.full(len(episode.CONTROL_COLUMNS), np.nan)
     episode._control_row(row, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot)
     assert np.array_equal(row, expected)
+
+
+# --- what a run writes, and where it may not -------------------------------------------------
+
+
+def _bag_values(out, topic: str) -> list:
+    """The decoded messages of one topic in the run's bag (rosbags)."""
+    with AnyReader([out / BAG]) as reader:
+        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == topic]
+
+
+@pytest.mark.episode
+def test_non_finite_readings_are_logged_and_counted_not_a_crash(tmp_path):
+    overrides = SHORT + [
+        "faults.non_finite.enabled=true",
+        "faults.non_finite.start=1.0",
+        "faults.non_finite.magnitude=0.2",
+    ]
+    rc = cli.main(["run", *(a for o in overrides for a in ("--set", o)), "--out", str(tmp_path)])
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert rc == 0 and not metrics["outcome"].startswith("crash") and not metrics["aborted"]
+    by_mcap, by_rosbags = _read_back(tmp_path)
+    assert by_mcap == by_rosbags == metrics["mcap_messages"]
+    wrenches = _bag_values(tmp_path, "/ft")
+    nan_wrenches = sum(
+        not np.isfinite(
+            [
+                w.wrench.force.x,
+                w.wrench.force.y,
+                w.wrench.force.z,
+                w.wrench.torque.x,
+                w.wrench.torque.y,
+                w.wrench.torque.z,
+            ]
+        ).all()
+        for w in wrenches
+    )
+    imus = _bag_values(tmp_path, "/imu")
+    nan_imus = sum(
+        not np.isfinite([m.angular_velocity.z, m.linear_acceleration.x, m.linear_acceleration.y]).all() for m in imus
+    )
+    # A fifth of the readings of 4 s at 250 Hz (F/T) and 100 Hz (IMU); the counts are what the bag holds.
+    assert metrics["mcap_non_finite"]["/ft"] == nan_wrenches > 50
+    assert metrics["mcap_non_finite"]["/imu"] == nan_imus > 20
+
+
+@pytest.mark.episode
+def test_killed_run_leaves_a_bag_and_a_log_the_readers_open(tmp_path):
+    command = [sys.executable, "-m", "mobitasc.cli", "run", "--set", "cans.count=1", "--set", "time_limit=40"]
+    process = subprocess.Popen([*command, "--out", str(tmp_path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240  # the import and the first cycles' compilation on a loaded machine
+        while time.monotonic() < deadline and process.poll() is None:
+            if (tmp_path / BAG / "metadata.yaml").exists() and bag_files(tmp_path / BAG):
+                break
+            time.sleep(0.05)
+        process.send_signal(signal.SIGKILL)
+    finally:
+        process.kill()
+        process.wait()
+    assert process.returncode == -signal.SIGKILL  # killed mid-run, not ended on its own
+    assert not (tmp_path / "metrics.json").exists()  # written at the end only
+    by_mcap, by_rosbags = _read_back(tmp_path)
+    assert by_mcap == by_rosbags and by_mcap["/joint_states"] >= 400  # a closed file: 2 s of 4 ms cycles
+    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
+    assert log.dtype.names == episode.LOG_COLUMNS
+    assert len(log) >= by_mcap["/joint_states"]  # a row per cycle as it went, truth joined
+    assert np.all(np.diff(log["t"]) > 0) and not np.isnan(log["true_fz"]).any()
+
+
+def _run_into(out, *options) -> int:
+    return cli.main(["run", "--set", "cans.count=1", "--set", "time_limit=1", "--out", str(out), *options])
+
+
+def _tree(path) -> dict:
+    return {str(p.relative_to(path)): p.read_bytes() if p.is_file() else None for p in sorted(path.rglob("*"))}
+
+
+def test_a_non_empty_output_directory_is_refused_untouched(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / BAG).mkdir()
+    (tmp_path / BAG / "old.mcap").write_text("also mine")
+    before = _tree(tmp_path)
+    assert _run_into(tmp_path) == 2
+    error = capsys.readouterr().err.strip()
+    assert error == (
+        f"mobitasc run: output directory {tmp_path}: is not empty (2 entries); "
+        "name a new one, or pass --force to replace a run's files in it"
+    )
+    assert _tree(tmp_path) == before
+
+
+@pytest.mark.episode
+def test_force_replaces_a_runs_files_and_keeps_the_rest(tmp_path, capsys):
+    assert _run_into(tmp_path) == 0
+    first = json.loads((tmp_path / "metrics.json").read_text())
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "metrics.json").write_text("{}")
+    assert _run_into(tmp_path, "--force") == 0
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert json.loads((tmp_path / "metrics.json").read_text())["cans"] == first["cans"]  # the same seed again
+    # What a run writes is all it writes: the list --force replaces is complete.
+    assert {p.name for p in tmp_path.iterdir()} == {*episode.OUTPUT_FILES, "notes.txt"}
+    by_mcap, _ = _read_back(tmp_path)
+    assert by_mcap == first["mcap_messages"]
+
+
+def test_force_keeps_a_bag_folder_holding_other_files(tmp_path, capsys):
+    (tmp_path / BAG).mkdir()
+    (tmp_path / BAG / "recorded.mcap").write_text("mine")
+    assert _run_into(tmp_path, "--force") == 2
+    assert capsys.readouterr().err.strip() == (
+        f"mobitasc run: output directory {tmp_path}: rosbag holds files a run does not write; move them or name a new one"
+    )
+    assert _tree(tmp_path) == {BAG: None, f"{BAG}/recorded.mcap": b"mine"}
+
+
+def test_out_naming_a_file_is_refused(tmp_path, capsys):
+    (tmp_path / "results").write_text("mine")
+    assert _run_into(tmp_path / "results") == 2
+    assert (
+        capsys.readouterr().err.strip()
+        == f"mobitasc run: output directory {tmp_path / 'results'}: is a file; name a directory"
+    )
+    assert (tmp_path / "results").read_text() == "mine"
+
+
+def test_out_under_a_file_is_refused(tmp_path, capsys):
+    (tmp_path / "results").write_text("mine")
+    out = tmp_path / "results" / "run1"
+    assert _run_into(out) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"mobitasc run: output directory {out}: is under {tmp_path / 'results'}, a file; name a directory"
+    )
+
+
+def test_out_where_nothing_can_be_written_is_refused(capsys):
+    assert _run_into("/proc/mobitasc-run") == 2
+    error = capsys.readouterr().err.strip()
+    assert (
+        error.startswith("mobitasc run: output directory /proc/mobitasc-run: cannot be created (") and "\n" not in error
+    )

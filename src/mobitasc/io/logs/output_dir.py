@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import logging
 import os
 import shutil
-from collections.abc import Callable, Collection, Iterable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 
 from mobitasc.errors import MobitascError
@@ -84,40 +85,39 @@ class CsvRowLog:
     """A CSV file written row by row as a run goes, each row flushed to the OS as it is written.
 
     :meth:`replace` swaps in the whole table when the run ends (atomically: a kill during it leaves
-    the streamed rows). Numbers are written with 6 significant digits.
+    the streamed rows). Numbers are written with 6 significant digits, lines end in CRLF (as
+    Python's csv writer does); a row is formatted with one ``%`` (a third of a per-value f-string).
     """
 
     def __init__(self, path: Path, columns: Sequence[str]):
         self.path = Path(path)
         self.columns = tuple(columns)
+        self._format = ",".join(["%.6g"] * len(self.columns)) + "\r\n"
         self._handle = open(self.path, "w", newline="")  # open for the run: close() closes it
-        self._writer = csv.writer(self._handle)
-        self._writer.writerow(self.columns)
+        self._handle.write(self._header())
         self._handle.flush()
 
-    def write(self, row: Iterable[float]) -> None:
-        """Append a row; a failing disk stops the streaming (logged once), not the run."""
+    def write(self, row) -> None:
+        """Append a row (a float array); a failing disk stops the streaming (logged once), not the run."""
         if self._handle.closed:
             return
         try:
-            self._writer.writerow([f"{v:.6g}" for v in row])
+            self._handle.write(self._format % tuple(row.tolist()))
             self._handle.flush()
         except OSError as error:
             log.error("%s: rows no longer written as the run goes (%s)", self.path, error)
             self.close()
 
-    def replace(self, rows: Iterable[Iterable[float]]) -> None:
-        """Close the streamed file and put ``rows`` (the run's final table) in its place."""
+    def replace(self, rows) -> None:
+        """Close the streamed file and put ``rows`` (the run's final table, a 2-D array) in its place."""
         self.close()
-        temporary = self.path.with_name(self.path.name + ".tmp")
-        with open(temporary, "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(self.columns)
-            writer.writerows([f"{v:.6g}" for v in row] for row in rows)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, self.path)
+        write_atomically(self.path, self._header() + "".join(self._format % tuple(row) for row in rows.tolist()))
 
     def close(self) -> None:
         with contextlib.suppress(OSError):  # a full disk at the end must not hide the run's outcome
             self._handle.close()
+
+    def _header(self) -> str:
+        buffer = io.StringIO()
+        csv.writer(buffer).writerow(self.columns)
+        return buffer.getvalue()
