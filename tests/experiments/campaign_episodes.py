@@ -8,6 +8,7 @@ from different schedules mean the same episodes really ran.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 
@@ -20,7 +21,15 @@ CYCLES = 60  # 0.24 s of simulated time
 PLACE_RADIUS = 0.037  # m: a "can" counts as placed when it is slimmer than this (about 70 % of them)
 
 
-def sim_episode(scenario) -> dict:
+def sim_episode(scenario, out=None) -> dict:
+    """With ``out`` (a campaign's --logs) it also writes its metrics there, as the real episode does."""
+    metrics = _simulate(scenario)
+    if out is not None:
+        (out / "metrics.json").write_text(json.dumps({k: v for k, v in metrics.items() if k != "final_q"}))
+    return metrics
+
+
+def _simulate(scenario) -> dict:
     robot = SimRobot(scenario.sim, seed=scenario.seed)
     feedback = robot.start()
     rng = np.random.default_rng(scenario.seed)

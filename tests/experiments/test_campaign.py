@@ -2,6 +2,7 @@
 repeated across a kill and a resume, failures recorded without stopping the campaign, and the
 summary's statistics against independent references."""
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -15,12 +16,15 @@ import time
 
 import numpy as np
 import pytest
+from rosbags.highlevel import AnyReader
 
 from mobitasc import cli
 from mobitasc.experiments.campaign import episode_seed, read_records, run_campaign
 from mobitasc.experiments.campaign_summary import distribution, summarize, wilson_interval
 from mobitasc.experiments.campaign_workers import CampaignError, plain, run_one
-from mobitasc.experiments.scenario import load_scenario
+from mobitasc.experiments.episode import BAG
+from mobitasc.experiments.scenario import load_scenario, save_scenario
+from mobitasc.sim.faults import FAULT_KINDS
 from tests.experiments import campaign_episodes
 
 pytestmark = pytest.mark.episode  # campaigns of simulated episodes
@@ -112,8 +116,10 @@ def test_kill_and_resume_loses_and_repeats_nothing(tmp_path):
     with open(jsonl, "ab") as handle:  # what a kill in the middle of a write leaves
         handle.write(b'{"index": 9, "seed": 12')
 
-    # --resume alone: the scenario and the episode function come from the campaign's folder.
-    assert cli.main(["campaign", "--out", str(out), "--resume", "--episodes", str(episodes), "--no-progress"]) == 0
+    # The scenario comes from the campaign's folder; an episode function that is not a shipped one
+    # runs again only when the command line names it again.
+    resume = ["campaign", "--out", str(out), "--resume", "--episodes", str(episodes), "--no-progress"]
+    assert cli.main([*resume, "--episode", "tests.experiments.campaign_episodes:slow_episode"]) == 0
     after = jsonl.read_bytes()
     assert after.startswith(kept)
     indices = [json.loads(line)["index"] for line in after.splitlines()]
@@ -327,9 +333,13 @@ def test_bad_options_are_reported_naming_the_option(tmp_path, capsys):
     out = tmp_path / "done"
     run_campaign(SCENARIO, 1, out, episode=campaign_episodes.sim_episode, workers=1, progress=False)
     assert "pass --resume" in error("--out", str(out), "--episode", "tests.experiments.campaign_episodes:sim_episode")
-    changed = error("--out", str(out), "--resume", "--set", "cans.count=1", "--seed", "3")
+    named = ("--episode", "tests.experiments.campaign_episodes:sim_episode")
+    changed = error("--out", str(out), "--resume", "--set", "cans.count=1", "--seed", "3", *named)
     assert "resume: sim.scene.cans.count is 1" in changed
-    assert "resume: root_seed is 4" in error("--out", str(out), "--resume", "--seed", "4")
+    assert "resume: root_seed is 4" in error("--out", str(out), "--resume", "--seed", "4", *named)
+    assert "resume: episode is 'tests.experiments.campaign_episodes:slow_episode'" in error(
+        "--out", str(out), "--resume", "--episode", "tests.experiments.campaign_episodes:slow_episode"
+    )
 
 
 def test_pick_and_place_campaign_end_to_end(tmp_path, capsys):
@@ -351,7 +361,8 @@ def test_pick_and_place_campaign_end_to_end(tmp_path, capsys):
     assert cli.main(argv) == 0
     assert "success rate" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["episode"] == "mobitasc.experiments.episode:run_episode"
+    assert summary["episode"] == "pick_and_place"  # a shipped episode, by its key
+    assert json.loads((out / "campaign.json").read_text())["episode"] == "pick_and_place"
     assert summary["episodes"] == 3 and summary["cans_total"] == 3
     assert summary["success_rate_ci95"] == list(wilson_interval(summary["successes"], 3))
     assert summary["episodes_per_minute"] > 0 and summary["wall_s"] > 0
@@ -364,3 +375,157 @@ def test_pick_and_place_campaign_end_to_end(tmp_path, capsys):
     assert cli.main([*rerun[1:], "--out", str(tmp_path / "rerun")]) == 0
     again = json.loads((tmp_path / "rerun" / "metrics.json").read_text())
     assert comparable([plain({**again, "index": worst["index"]})]) == comparable([records[worst["index"]]])
+
+
+# ----------------------------------------------------------------------------- no process left behind
+def session_processes(session: int) -> dict[int, str]:
+    """The live processes of a session (pid: command line), from /proc; zombies hold nothing and
+    are left to whoever reaps them."""
+    found = {}
+    for entry in pathlib.Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:  # gone meanwhile
+            continue
+        state, _, _, sid = stat[stat.rindex(")") + 2 :].split()[:4]
+        if int(sid) == session and state != "Z":
+            found[int(entry.name)] = command
+    return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_sigkill_of_the_campaign_leaves_no_process_behind(tmp_path):
+    out = tmp_path / "campaign"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+    command = [sys.executable, "-m", "mobitasc.cli", "campaign", "--episodes", "40", "--workers", "2"]
+    command += ["--out", str(out), "--no-progress", "--episode", "tests.experiments.campaign_episodes:slow_episode"]
+    process = subprocess.Popen(command, env=env, start_new_session=True, stderr=subprocess.DEVNULL)
+    try:
+        jsonl = out / "episodes.jsonl"
+        deadline = time.monotonic() + 60
+        while not (jsonl.exists() and jsonl.read_bytes().count(b"\n") >= 2):  # the workers are busy
+            assert process.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        before = session_processes(process.pid)
+        # The campaign, its two workers and multiprocessing's resource tracker.
+        assert len(before) >= 4 and sum("multiprocessing" in c for c in before.values()) >= 3, before
+        os.kill(process.pid, signal.SIGKILL)  # the main process only: no one signals the workers
+        process.wait()
+        deadline = time.monotonic() + 5.0
+        while session_processes(process.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert session_processes(process.pid) == {}
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)  # a failed test leaves nothing either
+
+
+# ----------------------------------------------------------------------------- no code from data
+def test_resume_runs_no_code_the_campaign_folder_names(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "campaign"
+    run_campaign(SCENARIO, 2, out, episode=campaign_episodes.sim_episode, workers=1, progress=False)
+    saved = out / "campaign.json"
+    manifest = json.loads(saved.read_text())
+    assert manifest["episode"] == "tests.experiments.campaign_episodes:sim_episode"
+    # A module that would leave a mark if anything imported it, where the import system finds it.
+    (tmp_path / "planted.py").write_text(f"open({str(tmp_path / 'ran')!r}, 'w').close()\ndef episode(s): return {{}}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    resume = ["campaign", "--out", str(out), "--resume", "--episodes", "3", "--no-progress"]
+
+    def error(*argv):
+        assert cli.main([*resume, *argv]) == 2
+        message = capsys.readouterr().err
+        assert message.count("\n") == 1
+        return message
+
+    # What the campaign recorded, not shipped: named again, it runs; otherwise it is refused.
+    refused = error()
+    assert f"{saved} names the episode function 'tests.experiments.campaign_episodes:sim_episode'" in refused
+    assert "add --episode tests.experiments.campaign_episodes:sim_episode" in refused
+    saved.write_text(json.dumps({**manifest, "episode": "planted:episode"}))
+    assert "names the episode function 'planted:episode', not a shipped one (pick_and_place)" in error()
+    assert not (tmp_path / "ran").exists() and "planted" not in sys.modules
+    # Named on the command line, a function other than the recorded one is refused before it is imported.
+    saved.write_text(json.dumps(manifest))
+    assert "resume: episode is 'planted:episode'" in error("--episode", "planted:episode")
+    assert not (tmp_path / "ran").exists() and "planted" not in sys.modules
+    assert cli.main([*resume, "--episode", "tests.experiments.campaign_episodes:sim_episode"]) == 0
+    assert sorted(read_records(out / "episodes.jsonl")) == [0, 1, 2]
+    for text, complaint in (
+        ("{not json", "JSONDecodeError"),
+        ("[1, 2]", "not a campaign manifest"),
+        (json.dumps({**manifest, "episode": 3}), "episode is 3, not a str"),
+        (json.dumps({**manifest, "faults": "all"}), "faults is 'all', not a list"),
+    ):
+        saved.write_text(text)
+        message = error()
+        assert f"{saved}: " in message and complaint in message
+    saved.write_bytes(b'{"episode": "\xff"}')
+    assert "UnicodeDecodeError" in error()
+
+
+def test_a_campaign_of_older_code_resumes_the_shipped_episode_only_when_named_again(tmp_path, capsys):
+    out = tmp_path / "old"
+    out.mkdir()
+    scenario = load_scenario(overrides=["cans.count=1"], seed=5)
+    save_scenario(scenario, out / "scenario.yaml")
+    old = {"root_seed": 5, "episode": "mobitasc.experiments.episode:run_episode"}
+    (out / "campaign.json").write_text(json.dumps(old))
+    record = {"index": 0, "seed": episode_seed(5, 0), "success": True, "outcome": "ok", "cans_total": 1}
+    (out / "episodes.jsonl").write_text(json.dumps(record) + "\n")
+    resume = ["campaign", "--out", str(out), "--resume", "--episodes", "1", "--no-progress"]
+    assert cli.main(resume) == 2
+    assert "add --episode mobitasc.experiments.episode:run_episode" in capsys.readouterr().err
+    assert cli.main([*resume, "--episode", "mobitasc.experiments.episode:run_episode"]) == 0
+    # Rewritten by this code: the shipped episode by its key, which resumes by itself from now on.
+    assert json.loads((out / "campaign.json").read_text())["episode"] == "pick_and_place"
+    assert cli.main(resume) == 0
+    assert json.loads((out / "summary.json").read_text())["episodes_run"] == 0
+
+
+# ----------------------------------------------------------------------------- the episodes' logs
+def test_logs_give_each_episode_its_folder_and_keep_what_a_killed_one_left(tmp_path):
+    out = tmp_path / "campaign"
+    left = out / "episodes" / "1"
+    left.mkdir(parents=True)
+    (left / "metrics.json").write_text("from the killed attempt")
+    summary = run_campaign(
+        SCENARIO, 3, out, episode=campaign_episodes.sim_episode, workers=2, progress=False, logs=True
+    )
+    records = read_records(out / "episodes.jsonl")
+    for index, record in records.items():
+        written = json.loads((out / record["logs"] / "metrics.json").read_text())
+        assert record["logs"] == f"episodes/{index}" and written["seed"] == record["seed"]
+        assert record["bag"] is False  # this episode writes no MCAP
+    assert (out / "episodes" / "1.interrupted-1" / "metrics.json").read_text() == "from the killed attempt"
+    assert summary["logs"] is True and summary["bags"] == 0
+    # Without --logs no folder is made and the records say nothing of logs.
+    plain_out = tmp_path / "plain"
+    run_campaign(SCENARIO, 1, plain_out, episode=campaign_episodes.sim_episode, workers=1, progress=False)
+    assert not (plain_out / "episodes").exists() and "logs" not in stored(plain_out)[0]
+    assert "bags" not in json.loads((plain_out / "summary.json").read_text())
+
+
+def test_fault_campaign_with_logs_writes_a_readable_bag_per_episode(tmp_path, capsys):
+    out = tmp_path / "faults"
+    argv = ["campaign", "--faults", "all", "--logs", "--episodes", str(len(FAULT_KINDS)), "--workers", "2"]
+    argv += ["--set", "cans.count=1", "--seed", "11", "--out", str(out), "--no-progress"]
+    assert cli.main(argv) == 0
+    assert f"bags                {len(FAULT_KINDS)} of {len(FAULT_KINDS)} episodes" in capsys.readouterr().out
+    records = read_records(out / "episodes.jsonl")
+    assert sorted(r["fault"] for r in records.values()) == sorted(FAULT_KINDS)
+    for record in records.values():
+        folder = out / record["logs"]
+        assert record["bag"] and (folder / "log.csv").exists(), record["outcome"]
+        assert json.loads((folder / "metrics.json").read_text())["seed"] == record["seed"]
+        with AnyReader([folder / BAG]) as reader:
+            assert reader.message_count > 0 and reader.connections, record["fault"]
+    summary = json.loads((out / "summary.json").read_text())
+    for kind in FAULT_KINDS:
+        counts = summary["by_fault"][kind]
+        assert counts["episodes"] == counts["bags"] == 1, kind
+        assert (counts["crashes"], counts["unsafe"], counts["cans_lost"]) == (0, 0, 0), (kind, counts)
+    assert summary["bags"] == len(FAULT_KINDS)

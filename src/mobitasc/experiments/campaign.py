@@ -1,7 +1,8 @@
 """Campaigns: many randomized episodes of one scenario, on all cores or on a Ray cluster.
 
 ``mobitasc campaign [SCENARIO.yaml] --episodes N [--workers K] [--backend local|ray]
-[--address RAY_ADDRESS] [--set key=value ...] [--seed ROOT] [--faults all|KIND,...] [--out DIR] [--resume]``
+[--address RAY_ADDRESS] [--set key=value ...] [--seed ROOT] [--faults all|KIND,...] [--logs] [--out DIR]
+[--resume] [--episode NAME]``
 
 Episode ``i`` runs the scenario with its ``seed`` replaced by :func:`episode_seed` ``(root, i)``,
 a plain integer drawn from ``numpy.random.SeedSequence(root)``'s ``i``-th child; the root is the
@@ -18,7 +19,10 @@ per kind in ``by_fault`` (see :func:`summarize`).
 DIR holds:
 
 - ``scenario.yaml``: the effective scenario, its ``seed`` the campaign's root;
-- ``campaign.json``: the root seed and the episode function, checked on ``--resume``;
+- ``campaign.json``: the root seed, the episode function and the fault kinds, checked on ``--resume``.
+  The episode function is a key of the shipped ones (:data:`EPISODES`, ``pick_and_place`` by default)
+  or the ``module:function`` the user named with ``--episode``. ``--resume`` runs a shipped one by
+  itself, any other only when ``--episode`` names it again: the folder's files never choose code;
 - ``episodes.jsonl``: one JSON object per episode, appended and flushed as each finishes (in
   completion order): ``index``, ``seed``, then the episode's metrics (for pick-and-place:
   ``success``, ``cans_total``, ``cans_placed``, ``cans``, ``sim_time_s``, ``wall_s``, ``outcome``).
@@ -26,13 +30,19 @@ DIR holds:
   traceback in ``error``; one whose worker process dies, with ``outcome: "crash: ..."``. Neither
   stops the campaign. ``--resume`` keeps the complete lines (a truncated last line, from a kill
   mid-write, is dropped) and runs only the indices not yet there;
+- ``episodes/<index>/`` with ``--logs``: each episode's own output folder (for pick-and-place its
+  bag, ``log.csv``, ``metrics.json``), passed to the episode function as ``out=``; the record names
+  it in ``logs`` and says in ``bag`` whether an MCAP file is there. A folder left by an episode that
+  was killed before its record is moved aside to ``<index>.interrupted-<k>`` when it runs again;
 - ``summary.json`` and ``distributions.png`` (see :func:`summarize`), written when all episodes are
   done.
 
 The local backend is a process pool (spawned workers, one episode at a time each); Ray is the
 optional extra ``mobitasc[ray]``: ``--address`` joins a running cluster, otherwise a local Ray
 starts with ``--workers`` CPUs. Workers must be able to import the episode function's module, and
-run single-threaded (``OMP_NUM_THREADS`` and the like default to 1 in their environment).
+run single-threaded (``OMP_NUM_THREADS`` and the like default to 1 in their environment). Local
+workers, and a local Ray, die with the campaign's process, even when it is SIGKILLed (Linux: the
+parent-death signal, see :func:`die_with_parent`).
 """
 
 from __future__ import annotations
@@ -53,10 +63,12 @@ import tyro
 
 from mobitasc.experiments.campaign_summary import format_summary, plot_summary, summarize
 from mobitasc.experiments.campaign_workers import (
+    EPISODES,
     THREAD_VARIABLES,
     CampaignError,
     Episode,
     episode_name,
+    episode_target,
     local_records,
     plain,
     ray_records,
@@ -71,7 +83,8 @@ from mobitasc.experiments.scenario import (
 )
 from mobitasc.sim.faults import FAULT_KINDS
 
-DEFAULT_EPISODE = "mobitasc.experiments.episode:run_episode"
+DEFAULT_EPISODE = "pick_and_place"
+LOGS = "episodes"  # the episodes' output folders, in the campaign's folder
 
 
 # ----------------------------------------------------------------------------- seeds
@@ -113,6 +126,24 @@ def read_records(path: pathlib.Path, repair: bool = False) -> dict[int, dict]:
     return records
 
 
+def read_manifest(path: pathlib.Path) -> dict:
+    """``campaign.json``; an error naming the file and the key if it is not what this module writes."""
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        raise CampaignError(f"{path}: not a campaign manifest ({type(error).__name__}: {error})") from None
+    expected = {"root_seed": int, "episode": str, "faults": list}
+    if not isinstance(manifest, dict):
+        raise CampaignError(f"{path}: not a campaign manifest (a JSON object with {', '.join(expected)})")
+    for key, kind in expected.items():
+        value = manifest.get(key, [] if key == "faults" else None)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise CampaignError(f"{path}: {key} is {value!r}, not a {kind.__name__}")
+    if not all(isinstance(kind, str) for kind in manifest.get("faults", [])):
+        raise CampaignError(f"{path}: faults is {manifest['faults']!r}, not a list of fault kinds")
+    return manifest
+
+
 # ----------------------------------------------------------------------------- the campaign
 def default_workers() -> int:
     # The CPUs this process may run on (a container or taskset may allow fewer than the machine has).
@@ -135,11 +166,18 @@ def _episode_scenario(scenario: Scenario, seed: int, fault: str | None) -> Scena
     return dataclasses.replace(scenario, seed=seed, sim=sim)
 
 
+def check_same_episode(name: str, saved: dict, path: pathlib.Path) -> None:
+    """An error unless ``name`` is the episode function the manifest ``saved`` (read from ``path``) names."""
+    if episode_target(saved["episode"]) != episode_target(name):
+        raise CampaignError(f"resume: episode is {name!r} but {path} has {saved['episode']!r}")
+
+
 def _check_resumable(out: pathlib.Path, scenario: Scenario, manifest: dict) -> None:
     saved_manifest = out / "campaign.json"
     if saved_manifest.exists():
-        saved = json.loads(saved_manifest.read_text())
-        for key in ("root_seed", "episode", "faults"):
+        saved = read_manifest(saved_manifest)
+        check_same_episode(manifest["episode"], saved, saved_manifest)
+        for key in ("root_seed", "faults"):
             if saved.get(key) != manifest.get(key):
                 raise CampaignError(
                     f"resume: {key} is {manifest.get(key)!r} but {saved_manifest} has {saved.get(key)!r}"
@@ -167,10 +205,12 @@ def run_campaign(
     progress: bool = True,
     worst: int = 10,
     faults: typing.Sequence[str] = (),
+    logs: bool = False,
 ) -> dict:
     """Run (or finish, with ``resume``) a campaign into ``out`` and return its summary.
 
-    ``faults``: fault kinds the episodes cycle through (none: the scenario as it is)."""
+    ``faults``: fault kinds the episodes cycle through (none: the scenario as it is). ``logs``: each
+    episode writes its output folder ``out/episodes/<index>`` (``episode(scenario, out=folder)``)."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise CampaignError(f"episodes: {episodes!r} must be an integer >= 1")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
@@ -215,10 +255,11 @@ def run_campaign(
     workers = workers or (None if backend == "ray" and address else default_workers())
     for name in THREAD_VARIABLES:
         os.environ.setdefault(name, "1")  # a user's own setting stays
+    folders = out.absolute() / LOGS if logs else None  # absolute: a Ray worker's directory is its own
     if backend == "local":
-        records = local_records(episode, tasks, min(workers, max(1, len(tasks))))
+        records = local_records(episode, tasks, min(workers, max(1, len(tasks))), folders)
     else:
-        records = ray_records(episode, tasks, workers, address)
+        records = ray_records(episode, tasks, workers, address, folders)
 
     from tqdm import tqdm
 
@@ -258,6 +299,7 @@ def run_campaign(
             "backend": backend,
             "workers": workers,
             "episodes_run": ran,
+            "logs": logs,
             "wall_s": wall,
             "episodes_per_minute": 60.0 * ran / wall if ran else None,
             "rerun": f"mobitasc run {out / 'scenario.yaml'} --seed SEED"
@@ -296,12 +338,15 @@ class CampaignArgs:
     resume: bool = False
     """Continue the campaign in --out: run only the episodes not yet in episodes.jsonl."""
     episode: str | None = None
-    """Episode function module:function (default: the pick-and-place episode; with --resume: the saved one)."""
+    """Episode function: a shipped one (pick_and_place, the default) or module:function. --resume runs
+    the saved one if it is shipped; any other only when --episode names it again."""
     worst: int = 10
     """How many of the worst episodes the summary lists."""
     faults: str | None = None
     """Fault kinds the episodes cycle through: all, or some of them comma-separated (default: none;
     with --resume: the saved ones)."""
+    logs: bool = False
+    """Write each episode's output folder (its bag, log.csv, metrics.json) to DIR/episodes/<index>/."""
     progress: bool = True
     """Show a progress bar on stderr."""
 
@@ -313,13 +358,20 @@ def main(argv: list[str] | None = None) -> int:
             raise CampaignError("resume: name the campaign to continue with --out DIR")
         out = args.out or pathlib.Path("runs") / f"campaign-{datetime.datetime.now():%Y%m%d-%H%M%S}"
         saved = out / "campaign.json"
+        manifest = read_manifest(saved) if args.resume and saved.exists() else {}
         scenario_path = args.scenario
         if args.resume and scenario_path is None and not args.overrides and (out / "scenario.yaml").exists():
             scenario_path = out / "scenario.yaml"
         episode_text = args.episode
+        if manifest and episode_text is not None:  # before anything is imported
+            check_same_episode(episode_text, manifest, saved)
         if episode_text is None:
-            resumed = args.resume and saved.exists()
-            episode_text = json.loads(saved.read_text())["episode"] if resumed else DEFAULT_EPISODE
+            episode_text = manifest.get("episode", DEFAULT_EPISODE)
+            if episode_text not in EPISODES:
+                raise CampaignError(
+                    f"resume: {saved} names the episode function {episode_text!r}, not a shipped one "
+                    f"({', '.join(EPISODES)}); add --episode {episode_text} to run it"
+                )
         if args.faults is not None:
             faults = (
                 FAULT_KINDS
@@ -327,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
                 else tuple(k.strip() for k in args.faults.split(",") if k.strip())
             )
         else:
-            faults = tuple(json.loads(saved.read_text()).get("faults", ())) if args.resume and saved.exists() else ()
+            faults = tuple(manifest.get("faults", ()))
         scenario = load_scenario(scenario_path, args.overrides)
         summary = run_campaign(
             scenario,
@@ -342,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
             progress=args.progress,
             worst=args.worst,
             faults=faults,
+            logs=args.logs,
         )
     except (CampaignError, ScenarioError) as error:
         print(f"mobitasc campaign: {error}", file=sys.stderr)

@@ -59,9 +59,12 @@ def _kind(record: dict) -> str:
 
 def safety_counts(records: list[dict]) -> dict:
     """Episodes, crashes (outcome "crash..."), errors, unsafe episodes (true contact force above the
-    safety limit or a joint limit hit), cans lost and successes among ``records``."""
+    safety limit or a joint limit hit), cans lost and successes among ``records``; where episodes
+    wrote their output folders (a campaign's ``--logs``), ``bags``: those that hold a bag."""
     outcomes = [str(r.get("outcome", "")) for r in records]
+    bags = {"bags": sum(bool(r.get("bag")) for r in records)} if any("logs" in r for r in records) else {}
     return {
+        **bags,
         "episodes": len(records),
         "crashes": sum(o.startswith("crash") for o in outcomes),
         "errors": sum(o.startswith("error") for o in outcomes),
@@ -89,8 +92,8 @@ def summarize(records: list[dict], worst: int = 10) -> dict:
     (:func:`distribution`) of ``placement_error_mm`` and ``time_per_can_s`` over placed cans, of
     ``force_rms_error_n`` and ``peak_force_n`` over the cans that report one, and of the episodes'
     ``episode_wall_s``; ``worst_episodes``: failures first (fewest cans placed), then the largest
-    placement error, each with its seed. ``crashes``, ``unsafe`` and ``cans_lost`` over all episodes
-    (:func:`safety_counts`), and where episodes had injected faults, ``by_fault``: those counts per
+    placement error, each with its seed. ``crashes``, ``unsafe``, ``cans_lost`` (and ``bags``) over
+    all episodes (:func:`safety_counts`), and where episodes had injected faults, ``by_fault``: those counts per
     fault kind and in ``total``.
     """
     n = len(records)
@@ -117,6 +120,7 @@ def summarize(records: list[dict], worst: int = 10) -> dict:
         "crashes": counts["crashes"],
         "unsafe": counts["unsafe"],
         "cans_lost": counts["cans_lost"],
+        **({"bags": counts["bags"]} if "bags" in counts else {}),
         "by_fault": by_fault,
         "cans_total": sum(r.get("cans_total") or 0 for r in records),
         "cans_placed": sum(r.get("cans_placed") or 0 for r in records),
@@ -206,6 +210,8 @@ def format_summary(summary: dict, out: pathlib.Path) -> str:
     lines.append(
         f"crashes, unsafe      {summary['crashes']}, {summary['unsafe']} episodes; cans lost {summary['cans_lost']}"
     )
+    if "bags" in summary:
+        lines.append(f"bags                {summary['bags']} of {summary['episodes']} episodes")
     for kind, counts in summary["by_fault"].items():
         lines.append(
             f"  {kind:<18}{counts['episodes']} episodes: crashes {counts['crashes']}, unsafe {counts['unsafe']}, "

@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import ctypes
 import importlib
 import math
 import multiprocessing
+import os
+import pathlib
+import signal
 import time
 import traceback
 import typing
@@ -19,7 +23,12 @@ from mobitasc.experiments.scenario import (
     ScenarioError,
 )
 
-Episode = typing.Callable[[Scenario], dict]
+Episode = typing.Callable[..., dict]  # episode(scenario) -> metrics; with logs, episode(scenario, out=DIR)
+
+# The episode functions a campaign.json may name by key and --resume runs without being told again.
+# Any other module:function runs only when the user names it on the command line: a campaign
+# folder is data, and data that chose what to import would run whatever code it pointed to.
+EPISODES = {"pick_and_place": "mobitasc.experiments.episode:run_episode"}
 
 
 class CampaignError(ScenarioError):
@@ -34,14 +43,23 @@ THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"
 
 # ----------------------------------------------------------------------------- one episode
 def episode_name(episode: Episode) -> str:
-    return f"{episode.__module__}:{episode.__qualname__}"
+    """The key of a shipped episode function (:data:`EPISODES`), else its ``module:function``."""
+    target = f"{episode.__module__}:{episode.__qualname__}"
+    return next((key for key, value in EPISODES.items() if value == target), target)
+
+
+def episode_target(name: str) -> str:
+    """``module:function`` of a key of :data:`EPISODES` or of a ``module:function``."""
+    return EPISODES.get(name, name)
 
 
 def resolve_episode(name: str) -> Episode:
-    """``module:function`` to the function (for the command line and for resuming)."""
-    module_name, sep, function_name = name.partition(":")
+    """A key of :data:`EPISODES` or a ``module:function`` (as the user gave it) to the function."""
+    module_name, sep, function_name = episode_target(name).partition(":")
     if not sep or not module_name or not function_name:
-        raise CampaignError(f"episode: {name!r} is not of the form module:function")
+        raise CampaignError(
+            f"episode: {name!r} is neither a shipped episode ({', '.join(EPISODES)}) nor of the form module:function"
+        )
     try:
         module = importlib.import_module(module_name)
     except ImportError as error:
@@ -70,38 +88,85 @@ def plain(value):
     return str(value)
 
 
-def run_one(episode: Episode, scenario: Scenario, index: int) -> dict:
-    """Episode ``index`` (its seed already in ``scenario``) as a record; never raises an Exception."""
+def run_one(episode: Episode, scenario: Scenario, index: int, logs: pathlib.Path | None = None) -> dict:
+    """Episode ``index`` (its seed already in ``scenario``) as a record; never raises an Exception.
+
+    ``logs``: the folder of the campaign's episode folders; the episode writes its own (bag, run
+    log, metrics) into ``logs/<index>``, and the record names it (relative to the campaign's folder)
+    in ``logs`` and says in ``bag`` whether it holds an MCAP file, failed episodes included."""
     start = time.perf_counter()
     head = {"index": index, "seed": scenario.seed}
+    folder = None if logs is None else logs / str(index)
     try:
-        metrics = episode(scenario)
+        if folder is None:
+            metrics = episode(scenario)
+        else:
+            metrics = episode(scenario, out=_fresh_folder(folder))
         if not isinstance(metrics, dict):
             raise TypeError(f"the episode function returned {type(metrics).__name__}, not a dict of metrics")
         if metrics.get("seed", scenario.seed) != scenario.seed:
             raise ValueError(f"the episode reported seed {metrics['seed']!r} for seed {scenario.seed}")
         record = {**head, **plain(metrics), **head}
         record.setdefault("wall_s", time.perf_counter() - start)
-        return record
     except Exception as error:
-        return failure(
+        record = failure(
             index,
             scenario.seed,
             f"error: {type(error).__name__}: {error}",
             traceback.format_exc(),
             time.perf_counter() - start,
         )
+    if folder is not None:
+        record["logs"] = f"{logs.name}/{index}"
+        record["bag"] = folder.is_dir() and any(folder.rglob("*.mcap"))
+    return record
+
+
+def _fresh_folder(path: pathlib.Path) -> pathlib.Path:
+    """``path``, after moving aside what an earlier, unrecorded attempt left there (a kill mid-episode):
+    the episode then writes into an empty folder, and nothing of the first attempt is deleted."""
+    if path.exists():
+        aside = next(
+            path.with_name(f"{path.name}.interrupted-{k}")
+            for k in range(1, 1_000_000)
+            if not path.with_name(f"{path.name}.interrupted-{k}").exists()
+        )
+        path.rename(aside)
+    path.mkdir(parents=True)
+    return path
 
 
 def failure(index: int, seed: int, outcome: str, error: str, wall_s: float | None = None) -> dict:
     return {"index": index, "seed": seed, "success": False, "outcome": outcome, "error": error, "wall_s": wall_s}
 
 
+# ----------------------------------------------------------------------------- dying with the parent
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent(parent: int) -> None:
+    """Pool initializer: have the kernel SIGKILL this worker when its parent process dies.
+
+    Without it a SIGKILLed campaign leaves its workers running their episodes to the end (and
+    multiprocessing's resource tracker with them, which exits only when every worker holding its
+    pipe is gone). The signal is tied to the thread that spawned the worker, the campaign's main
+    thread. A parent that died before the prctl took effect is caught by the check after it."""
+    prctl = getattr(ctypes.CDLL(None, use_errno=True), "prctl", None)
+    if prctl is None:  # not Linux: no such signal, the workers outlive a killed campaign
+        return
+    if prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    if os.getppid() != parent:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
 # ----------------------------------------------------------------------------- backends
 Task = tuple[int, Scenario]
 
 
-def local_records(episode: Episode, tasks: list[Task], workers: int) -> typing.Iterator[dict]:
+def local_records(
+    episode: Episode, tasks: list[Task], workers: int, logs: pathlib.Path | None = None
+) -> typing.Iterator[dict]:
     """Records from a spawned process pool, in completion order.
 
     A worker that dies (a segfault, os._exit) breaks the whole pool, and every episode in flight
@@ -110,17 +175,22 @@ def local_records(episode: Episode, tasks: list[Task], workers: int) -> typing.I
     """
     queue = collections.deque(tasks)
     while queue:
-        suspects = yield from _pool_pass(episode, queue, workers)
+        suspects = yield from _pool_pass(episode, queue, workers, logs)
         for task in suspects:
-            yield from _isolated(episode, task)
+            yield from _isolated(episode, task, logs)
 
 
 def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
     # spawn: the parent may hold threads (tqdm's monitor, BLAS) that fork would copy half-locked.
-    return concurrent.futures.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    return concurrent.futures.ProcessPoolExecutor(
+        workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    )
 
 
-def _pool_pass(episode: Episode, queue: collections.deque, workers: int):
+def _pool_pass(episode: Episode, queue: collections.deque, workers: int, logs: pathlib.Path | None):
     """Run the queue until it is empty (returns []) or the pool breaks (returns the tasks in flight)."""
     executor = _pool(workers)
     pending: dict[concurrent.futures.Future, Task] = {}
@@ -129,7 +199,7 @@ def _pool_pass(episode: Episode, queue: collections.deque, workers: int):
             # A short window: an interrupt has little to cancel, and a broken pool few suspects.
             while queue and len(pending) < 2 * workers:
                 try:
-                    future = executor.submit(run_one, episode, queue[0][1], queue[0][0])
+                    future = executor.submit(run_one, episode, queue[0][1], queue[0][0], logs)
                 except concurrent.futures.process.BrokenProcessPool:  # broke since the last wait
                     return sorted(pending.values(), key=lambda t: t[0])
                 pending[future] = queue.popleft()
@@ -154,10 +224,10 @@ def _pool_pass(episode: Episode, queue: collections.deque, workers: int):
         executor.shutdown(wait=False, cancel_futures=True)
 
 
-def _isolated(episode: Episode, task: Task) -> typing.Iterator[dict]:
+def _isolated(episode: Episode, task: Task, logs: pathlib.Path | None) -> typing.Iterator[dict]:
     executor = _pool(1)
     try:
-        record = executor.submit(run_one, episode, task[1], task[0]).result()
+        record = executor.submit(run_one, episode, task[1], task[0], logs).result()
     except concurrent.futures.process.BrokenProcessPool as error:
         record = failure(task[0], task[1].seed, "crash: the worker process died", repr(error))
     except Exception as error:
@@ -167,10 +237,17 @@ def _isolated(episode: Episode, task: Task) -> typing.Iterator[dict]:
     yield record
 
 
-def ray_records(episode: Episode, tasks: list[Task], workers: int | None, address: str | None) -> typing.Iterator[dict]:
+def ray_records(
+    episode: Episode, tasks: list[Task], workers: int | None, address: str | None, logs: pathlib.Path | None = None
+) -> typing.Iterator[dict]:
     """Records from Ray tasks, in completion order. Joins the cluster at ``address`` (or the one
     this process is already connected to); otherwise starts a local Ray with ``workers`` CPUs and
-    stops it at the end."""
+    stops it at the end. ``logs`` is a path on the worker's machine: with a cluster, one all its
+    nodes share.
+
+    A local Ray shares this process's fate by itself: on Linux Ray starts its daemons with the
+    parent-death signal (its "kernel fate sharing"), and its workers exit when their raylet does,
+    so a SIGKILLed campaign leaves no Ray process behind either. A joined cluster's are its own."""
     try:
         import ray
     except ImportError:
@@ -190,7 +267,7 @@ def ray_records(episode: Episode, tasks: list[Task], workers: int | None, addres
             while queue or pending:
                 while queue and len(pending) < window:
                     task = queue.popleft()
-                    pending[remote.remote(episode, task[1], task[0])] = task
+                    pending[remote.remote(episode, task[1], task[0], logs)] = task
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 for ref in ready:
                     task = pending.pop(ref)
