@@ -35,7 +35,9 @@ def main() -> int:
         default=None,
         help="scenario override key.path=value (default: cans.count=1)",
     )
-    parser.add_argument("--episode", default=DEFAULT_EPISODE, help="episode function module:function")
+    parser.add_argument(
+        "--episode", default=DEFAULT_EPISODE, help="episode function: a shipped one (pick_and_place) or module:function"
+    )
     parser.add_argument("--seed", type=int, default=0, help="root seed of the campaign")
     args = parser.parse_args()
     scenario = load_scenario(overrides=args.overrides or ["cans.count=1"], seed=args.seed)

@@ -67,11 +67,12 @@ from mobitasc.experiments.campaign_workers import (
     THREAD_VARIABLES,
     CampaignError,
     Episode,
+    check_same_episode,
     episode_name,
-    episode_target,
     local_records,
     plain,
     ray_records,
+    read_manifest,
     resolve_episode,
 )
 from mobitasc.experiments.scenario import (
@@ -126,24 +127,6 @@ def read_records(path: pathlib.Path, repair: bool = False) -> dict[int, dict]:
     return records
 
 
-def read_manifest(path: pathlib.Path) -> dict:
-    """``campaign.json``; an error naming the file and the key if it is not what this module writes."""
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as error:
-        raise CampaignError(f"{path}: not a campaign manifest ({type(error).__name__}: {error})") from None
-    expected = {"root_seed": int, "episode": str, "faults": list}
-    if not isinstance(manifest, dict):
-        raise CampaignError(f"{path}: not a campaign manifest (a JSON object with {', '.join(expected)})")
-    for key, kind in expected.items():
-        value = manifest.get(key, [] if key == "faults" else None)
-        if not isinstance(value, kind) or isinstance(value, bool):
-            raise CampaignError(f"{path}: {key} is {value!r}, not a {kind.__name__}")
-    if not all(isinstance(kind, str) for kind in manifest.get("faults", [])):
-        raise CampaignError(f"{path}: faults is {manifest['faults']!r}, not a list of fault kinds")
-    return manifest
-
-
 # ----------------------------------------------------------------------------- the campaign
 def default_workers() -> int:
     # The CPUs this process may run on (a container or taskset may allow fewer than the machine has).
@@ -164,12 +147,6 @@ def _episode_scenario(scenario: Scenario, seed: int, fault: str | None) -> Scena
         return dataclasses.replace(scenario, seed=seed)
     sim = dataclasses.replace(scenario.sim, faults=scenario.sim.faults.only(fault))
     return dataclasses.replace(scenario, seed=seed, sim=sim)
-
-
-def check_same_episode(name: str, saved: dict, path: pathlib.Path) -> None:
-    """An error unless ``name`` is the episode function the manifest ``saved`` (read from ``path``) names."""
-    if episode_target(saved["episode"]) != episode_target(name):
-        raise CampaignError(f"resume: episode is {name!r} but {path} has {saved['episode']!r}")
 
 
 def _check_resumable(out: pathlib.Path, scenario: Scenario, manifest: dict) -> None:

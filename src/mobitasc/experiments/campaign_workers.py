@@ -1,5 +1,6 @@
-"""A campaign's episodes, run by a worker: one episode isolated from its failures, on a local
-process pool or on Ray (see :mod:`mobitasc.experiments.campaign`)."""
+"""A campaign's episodes, run by a worker: which episode functions a campaign may run, one episode
+isolated from its failures, on a local process pool whose workers die with the campaign or on Ray
+(see :mod:`mobitasc.experiments.campaign`)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import collections
 import concurrent.futures
 import ctypes
 import importlib
+import json
 import math
 import multiprocessing
 import os
@@ -68,6 +70,30 @@ def resolve_episode(name: str) -> Episode:
     if not callable(function):
         raise CampaignError(f"episode: {module_name!r} has no function {function_name!r}")
     return function
+
+
+def read_manifest(path: pathlib.Path) -> dict:
+    """``campaign.json``; an error naming the file and the key if it is not what this module writes."""
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        raise CampaignError(f"{path}: not a campaign manifest ({type(error).__name__}: {error})") from None
+    expected = {"root_seed": int, "episode": str, "faults": list}
+    if not isinstance(manifest, dict):
+        raise CampaignError(f"{path}: not a campaign manifest (a JSON object with {', '.join(expected)})")
+    for key, kind in expected.items():
+        value = manifest.get(key, [] if key == "faults" else None)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise CampaignError(f"{path}: {key} is {value!r}, not a {kind.__name__}")
+    if not all(isinstance(kind, str) for kind in manifest.get("faults", [])):
+        raise CampaignError(f"{path}: faults is {manifest['faults']!r}, not a list of fault kinds")
+    return manifest
+
+
+def check_same_episode(name: str, saved: dict, path: pathlib.Path) -> None:
+    """An error unless ``name`` is the episode function the manifest ``saved`` (read from ``path``) names."""
+    if episode_target(saved["episode"]) != episode_target(name):
+        raise CampaignError(f"resume: episode is {name!r} but {path} has {saved['episode']!r}")
 
 
 def plain(value):
