@@ -329,6 +329,10 @@ def test_bad_options_are_reported_naming_the_option(tmp_path, capsys):
     assert "episode: cannot import 'nowhere'" in error("--episode", "nowhere:f", "--out", str(tmp_path / "a"))
     assert "cans.colour" in error("--set", "cans.colour=3", "--out", str(tmp_path / "a"))
     assert "resume: name the campaign" in error("--resume")
+    slow = ("--episode", "tests.experiments.campaign_episodes:slow_episode")
+    assert "logs: the episode function tests.experiments.campaign_episodes:slow_episode takes no out=" in error(
+        "--logs", *slow, "--out", str(tmp_path / "a")
+    )
 
     out = tmp_path / "done"
     run_campaign(SCENARIO, 1, out, episode=campaign_episodes.sim_episode, workers=1, progress=False)

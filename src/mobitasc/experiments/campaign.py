@@ -50,6 +50,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime
+import inspect
 import json
 import os
 import pathlib
@@ -149,6 +150,16 @@ def _episode_scenario(scenario: Scenario, seed: int, fault: str | None) -> Scena
     return dataclasses.replace(scenario, seed=seed, sim=sim)
 
 
+def _takes_out(episode: Episode) -> bool:
+    try:
+        inspect.signature(episode).bind(None, out=None)
+    except TypeError:
+        return False
+    except ValueError:  # no signature to read (a builtin): let the call decide
+        return True
+    return True
+
+
 def _check_resumable(out: pathlib.Path, scenario: Scenario, manifest: dict) -> None:
     saved_manifest = out / "campaign.json"
     if saved_manifest.exists():
@@ -206,6 +217,8 @@ def run_campaign(
         )
     if episode is None:
         episode = resolve_episode(DEFAULT_EPISODE)
+    if logs and not _takes_out(episode):
+        raise CampaignError(f"logs: the episode function {episode_name(episode)} takes no out= folder to write")
     root = scenario.seed if root_seed is None else root_seed
     scenario = dataclasses.replace(scenario, seed=root)  # validates the root like any seed
     out = pathlib.Path(out)
