@@ -41,8 +41,9 @@ The local backend is a process pool (spawned workers, one episode at a time each
 optional extra ``mobitasc[ray]``: ``--address`` joins a running cluster, otherwise a local Ray
 starts with ``--workers`` CPUs. Workers must be able to import the episode function's module, and
 run single-threaded (``OMP_NUM_THREADS`` and the like default to 1 in their environment). Local
-workers, and a local Ray, die with the campaign's process, even when it is SIGKILLed (Linux: the
-parent-death signal, see :func:`die_with_parent`).
+workers die with the campaign's process, even when it is SIGKILLed (Linux: the parent-death
+signal, see :func:`die_with_parent`); a local Ray's processes too, within about a minute (see
+:func:`ray_records`).
 """
 
 from __future__ import annotations

@@ -271,9 +271,11 @@ def ray_records(
     stops it at the end. ``logs`` is a path on the worker's machine: with a cluster, one all its
     nodes share.
 
-    A local Ray shares this process's fate by itself: on Linux Ray starts its daemons with the
-    parent-death signal (its "kernel fate sharing"), and its workers exit when their raylet does,
-    so a SIGKILLed campaign leaves no Ray process behind either. A joined cluster's are its own."""
+    A local Ray shares this process's fate by itself, but slowly: on Linux Ray starts its daemons
+    with the parent-death signal (its "kernel fate sharing") and its workers exit with their
+    raylet, while the raylet's dashboard and runtime-env agents wait for the dead GCS to time out
+    (measured: all gone 61 s after a SIGKILL of the campaign, Ray 2.61). A joined cluster's
+    processes are its own."""
     try:
         import ray
     except ImportError:
