@@ -18,7 +18,9 @@ from mobitasc.interface import Measurement
 from mobitasc.io.egm import codec as egm
 from mobitasc.io.egm import side_channel as sc
 from mobitasc.io.egm.codec import EgmDecodeError
-from mobitasc.io.egm.link import EgmLinkConfig, EgmRobotInterface, joints_to_egm
+from mobitasc.io.egm.link import EgmRobotInterface
+from mobitasc.io.egm.link_config import EgmLinkConfig
+from mobitasc.io.egm.mapping import joints_to_egm
 from mobitasc.io.egm.server import EgmRobotServer
 from tests.io.egm.fakes import HOME, KinematicArm
 from tests.io.egm.test_codec import messages, to_pb
@@ -31,6 +33,10 @@ except ImportError:
 
 N_BULK = 100_000
 ROBOT = ("127.0.0.1", 50000)
+CONTROLLER_EGM = ("127.0.0.1", 6510)
+CONTROLLER_SIDE = ("127.0.0.1", 6520)
+# Why an end refuses a datagram on arrival (a stats field <socket>_<reason> where it exists).
+REFUSALS = ("foreign", "oversize", "malformed", "invalid", "stale", "seqno_jump")
 MAX_CALL_S = 0.05  # far above any single decode; a hang would show here first
 
 
@@ -105,7 +111,7 @@ def test_bulk_malformed_datagrams():
     sensor_valid = [_valid_sensor(s, rng) for s in range(1, 60)]
     side_valid = [_valid_side(s, rng) for s in range(1, 60)]
     link = EgmRobotInterface(EgmLinkConfig(egm_port=0, side_port=0, robot_port=ROBOT[1]))
-    server = EgmRobotServer(KinematicArm(), controller_side_port=0)
+    server = EgmRobotServer(KinematicArm(), controller_side_port=CONTROLLER_SIDE[1])
     decoded = rejected = 0
     worst = 0.0
     t_start = time.perf_counter()
@@ -123,12 +129,12 @@ def test_bulk_malformed_datagrams():
                 _, dt2 = _timed(link.handle_egm_datagram, data, ROBOT)
             elif which == 2:  # EgmSensor through the robot side's receive path
                 data = _mutate(sensor_valid, rng)
-                _, dt = _timed(server.handle_sensor_datagram, data, ("127.0.0.1", 6510))
+                _, dt = _timed(server.handle_sensor_datagram, data, CONTROLLER_EGM)
                 _, dt2 = _timed(_decode_or_reject, data)
             else:  # side-channel records into both ends
                 data = _mutate(side_valid, rng)
                 _, dt = _timed(link.handle_side_datagram, data, ROBOT)
-                _, dt2 = _timed(server.handle_side_datagram, data, ("127.0.0.1", 6510))
+                _, dt2 = _timed(server.handle_side_datagram, data, CONTROLLER_SIDE)
             worst = max(worst, dt, dt2)
     finally:
         link.stop()
@@ -142,16 +148,20 @@ def test_bulk_malformed_datagrams():
     )
     assert worst < MAX_CALL_S
     assert s.egm_received == N_BULK // 2
-    assert s.egm_received == s.egm_accepted + s.egm_foreign + s.egm_malformed + s.egm_invalid + s.egm_stale
-    assert s.side_received == s.side_accepted + s.side_foreign + s.side_malformed
+    # Every datagram is accounted for exactly once.
+    assert s.egm_received == s.egm_accepted + _refused(s, "egm")
+    assert s.side_received == s.side_accepted + _refused(s, "side")
     st_ = server.stats
-    assert (
-        st_.sensor_received
-        == st_.sensor_accepted + st_.sensor_foreign + st_.sensor_malformed + st_.sensor_invalid + st_.sensor_stale
-    )
+    assert st_.sensor_received == st_.sensor_accepted + _refused(st_, "sensor")
+    assert st_.side_received == st_.side_accepted + _refused(st_, "side") + st_.side_stale
     # The mix exercised both outcomes everywhere (a fuzzer that only hits one path proves little).
     assert min(decoded, rejected, s.egm_accepted, s.egm_malformed, s.egm_invalid) > 0
     assert min(st_.sensor_accepted, st_.sensor_malformed, s.side_accepted, s.side_malformed) > 0
+
+
+def _refused(stats, prefix: str) -> int:
+    """The datagrams an end refused on arrival on one socket (``prefix``: egm, sensor or side)."""
+    return sum(getattr(stats, f"{prefix}_{reason}", 0) for reason in REFUSALS)
 
 
 def _decode_or_reject(data: bytes) -> None:

@@ -17,14 +17,10 @@ import pytest
 
 from mobitasc.interface import Command
 from mobitasc.io.egm import codec as egm
-from mobitasc.io.egm.link import (
-    EgmLinkConfig,
-    EgmRobotInterface,
-    EgmSessionLost,
-    egm_to_joints,
-    joints_to_egm,
-    seqno_newer,
-)
+from mobitasc.io.egm.link import EgmRobotInterface, EgmSessionLost
+from mobitasc.io.egm.link_config import EgmLinkConfig
+from mobitasc.io.egm.mapping import egm_to_joints, joints_to_egm
+from mobitasc.io.egm.screening import seqno_newer
 from mobitasc.io.egm.server import EgmRobotServer
 from mobitasc.io.egm.server import main as egm_server_main
 from tests.io.egm.fakes import HOME, KinematicArm, serve_recording

@@ -41,6 +41,28 @@ def test_feedback_round_trip():
     assert _same(sc.decode(bare.encode()), bare)
 
 
+def test_non_finite_readings_travel_as_they_are():
+    # A broken sensor's NaN or inf reading reaches the controller as the in-process run gives it.
+    bad = (
+        Measurement("imu", 0.1, 0.1, np.array([np.nan, 0.0, 1.0])),
+        Measurement("camera", 0.2, 0.25, np.array([0.0, np.inf, -np.inf])),
+    )
+    rec = sc.SideFeedback(seqno=5, measurements=bad, wrench=np.array([0.0, np.nan, 0, 0, np.inf, 0]))
+    out = sc.decode(rec.encode())
+    assert np.array_equal(out.wrench, rec.wrench, equal_nan=True)
+    for got, sent in zip(out.measurements, bad, strict=True):
+        assert np.array_equal(got.values, sent.values, equal_nan=True)
+
+
+def test_size_bounds_follow_from_the_format():
+    fullest = sc.SideFeedback(
+        seqno=1, measurements=tuple(_meas(3) for _ in range(sc.MAX_MEASUREMENTS_PER_RECORD)), wrench=np.zeros(6)
+    )
+    assert len(fullest.encode()) == sc.MAX_FEEDBACK_SIZE  # ft readings are the widest
+    largest_command = sc.SideCommand(seqno=1, base_twist=np.zeros(3), gripper_on=True)
+    assert len(largest_command.encode()) == sc.MAX_COMMAND_SIZE
+
+
 def test_command_round_trip():
     for cmd in (
         Command(qdot=np.zeros(7)),
@@ -79,10 +101,6 @@ def test_a_busy_cycle_is_split_into_records():
         (
             b"MT\x01\x01" + struct.pack("<IBB", 1, 4, 1) + struct.pack("<Bdd", 0, float("nan"), 0) + b"\0" * 24,
             "non-finite",
-        ),
-        (
-            b"MT\x01\x01" + struct.pack("<IBB", 1, 6, 0) + struct.pack("<6d", 0, 0, float("inf"), 0, 0, 0),
-            "wrench not finite",
         ),
         (b"MT\x01\x01" + struct.pack("<IBB", 1, 6, 0) + b"\0" * 40, "wrench truncated"),
         (b"MT\x01\x01" + struct.pack("<IBB", 1, 4, 0) + b"\0", "1 trailing bytes"),

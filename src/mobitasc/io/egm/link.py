@@ -4,20 +4,20 @@ The robot controller opens the exchange: every cycle it sends an ``EgmRobot`` to
 answer each with an ``EgmSensor`` carrying joint speed references (``\\PosCorrGain:=0``, pure
 velocity control) to the address the datagram came from.
 
-Conventions at this boundary (and only here):
+Degrees and 7-axis joint order on the wire, radians inside: :mod:`mobitasc.io.egm.mapping`.
 
-- degrees and deg/s on the wire, radians and rad/s inside;
-- the 7-axis arm (IRB 14000): EGM carries six robot joints plus the elbow in
-  ``externalJoints[0]``; the physical chain order, which is our arm-joint order
-  (joint_1, joint_2, joint_7, joint_3, ..., joint_6), is
-  ``[joints[0], joints[1], ext[0], joints[2], joints[3], joints[4], joints[5]]``.
+Reliability (the checks themselves: :mod:`mobitasc.io.egm.screening`):
 
-Reliability:
-
-- datagrams from any host but the configured robot (and port, if pinned) are ignored and counted;
-- feedback is ordered by ``header.seqno`` (serial arithmetic, so it survives the uint32 wrap):
-  duplicates and older datagrams are dropped and counted; when several arrive while the
-  controller is busy, only the newest is handed over (the rest are counted as superseded);
+- only datagrams from the robot's address and port (configured, pinned with :meth:`pin_robot`,
+  or paired with the first valid datagram) are used; the rest are counted and logged, at most
+  once a second; replies go to that address only;
+- a datagram longer than its kind allows is not decoded, and decoding runs outside the lock, so
+  a flood of large datagrams delays neither the control loop nor the watchdog;
+- feedback is ordered by ``header.seqno`` within a forward window (serial arithmetic, so it
+  survives the uint32 wrap): duplicates, older datagrams and jumps past the window are dropped and
+  counted; when several arrive while the controller is busy, only the newest is handed over (the
+  rest are counted as superseded);
+- speed references above ``speed_limit`` are clamped before they are sent, and counted;
 - a watchdog sends zero speed references when the control loop has not supplied a new command
   within ``control_period + watchdog_margin`` of the feedback it was given, and keeps sending
   them every period until commands come back. The robot would otherwise keep executing the
@@ -53,117 +53,27 @@ import numpy as np
 from mobitasc.errors import LinkError
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
 from mobitasc.io.egm import side_channel
-from mobitasc.io.egm.codec import (
-    EgmDecodeError,
-    EgmHeader,
-    EgmJoints,
-    EgmRobot,
-    EgmSensor,
-    EgmSpeedRef,
-    ForceLayout,
-    MessageType,
+from mobitasc.io.egm.codec import EgmDecodeError, EgmHeader, EgmJoints, EgmRobot, EgmSensor, EgmSpeedRef, MessageType
+from mobitasc.io.egm.link_config import EgmLinkConfig, EgmLinkStats
+from mobitasc.io.egm.mapping import N_ARM_JOINTS, egm_to_joints, joints_to_egm
+from mobitasc.io.egm.screening import (
+    MAX_EGM_DATAGRAM,
+    SEQNO_WINDOW,
+    Peer,
+    RejectLog,
+    clamp_speed,
+    read_datagram,
+    seqno_newer,
+    seqno_step,
 )
 
-__all__ = [
-    "N_ARM_JOINTS",
-    "EgmLinkConfig",
-    "EgmLinkStats",
-    "EgmRobotInterface",
-    "EgmSessionLost",
-    "egm_to_joints",
-    "joints_to_egm",
-    "seqno_newer",
-]
+__all__ = ["EgmRobotInterface", "EgmSessionLost"]
 
 log = logging.getLogger(__name__)
 
-N_ARM_JOINTS = 7
-_MAX_DATAGRAM = 65535
 _SWITCH_INTERVAL = 0.0005  # s, see the module docstring
-_DRAIN_LIMIT = 256  # datagrams read per wake-up before the watchdog is looked at again
+_DRAIN_BUDGET = 0.0005  # s spent reading one socket per wake-up before the watchdog is looked at again
 _SIDE_PENDING_LIMIT = 1024  # side records held for the controller (about 4 s of cycles)
-
-
-def egm_to_joints(joints, external) -> np.ndarray:
-    """EGM ``joints`` (6, deg) and ``externalJoints`` (>= 1, deg) -> arm joint positions (7, rad)."""
-    j = np.asarray(joints, dtype=np.float64)
-    e = np.asarray(external, dtype=np.float64)
-    if j.shape != (6,) or e.ndim != 1 or e.size < 1:
-        raise ValueError(f"need 6 robot joints and >= 1 external joint, got {j.shape} and {e.shape}")
-    return np.deg2rad(np.array([j[0], j[1], e[0], j[2], j[3], j[4], j[5]]))
-
-
-def joints_to_egm(q) -> tuple[list[float], list[float]]:
-    """Arm joint values (7, rad or rad/s) -> EGM (``joints`` 6, ``externalJoints`` 1) in deg (or deg/s)."""
-    d = np.rad2deg(np.asarray(q, dtype=np.float64))
-    if d.shape != (N_ARM_JOINTS,):
-        raise ValueError(f"need {N_ARM_JOINTS} arm joint values, got shape {d.shape}")
-    return [d[0], d[1], d[3], d[4], d[5], d[6]], [d[2]]
-
-
-def seqno_newer(a: int, b: int) -> bool:
-    """Whether uint32 sequence number ``a`` comes after ``b`` (RFC 1982 serial arithmetic)."""
-    return 0 < (a - b) % (1 << 32) < (1 << 31)
-
-
-@dataclasses.dataclass(frozen=True)
-class EgmLinkConfig:
-    """Where the link listens and how strict it is. Ports 0 let the OS choose (tests)."""
-
-    robot_host: str = "127.0.0.1"  # only datagrams from this host are accepted
-    robot_port: int | None = None  # pin the robot's source port too; None accepts any
-    bind_host: str = "127.0.0.1"
-    egm_port: int = 6510  # the UDPUC remote port the robot sends EgmRobot to
-    side_port: int | None = 6520  # the side channel (not 6511, abb_libegm's EGM port); None for a bare ABB controller
-    control_period: float = 0.004  # s, EGM \SampleRate
-    watchdog_margin: float = 0.001  # s past one period before the watchdog sends zero
-    feedback_timeout: float = 0.1  # s without fresh feedback inside exchange ends the session
-    start_timeout: float = 5.0  # s to wait for the first EgmRobot
-    side_wait: float = 0.001  # s to wait for a cycle's side record after its EgmRobot
-    feedback_watchdog: float | None = None  # s of feedback silence before the watchdog sends zero; None: off
-    force_layout: ForceLayout = ForceLayout.RW_6_07
-
-    def __post_init__(self):
-        for name in ("control_period", "watchdog_margin", "feedback_timeout", "start_timeout"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"EgmLinkConfig.{name} = {value!r} must be a positive number of seconds")
-        if self.feedback_watchdog is not None and not (
-            math.isfinite(self.feedback_watchdog) and self.feedback_watchdog > 0
-        ):
-            raise ValueError(
-                f"EgmLinkConfig.feedback_watchdog = {self.feedback_watchdog!r} must be a positive number of seconds or None"
-            )
-        if not (math.isfinite(self.side_wait) and self.side_wait >= 0):
-            raise ValueError(f"EgmLinkConfig.side_wait = {self.side_wait!r} must be >= 0 s")
-        for name in ("egm_port", "side_port", "robot_port"):
-            value = getattr(self, name)
-            if value is not None and not 0 <= value <= 65535:
-                raise ValueError(f"EgmLinkConfig.{name} = {value} outside [0, 65535]")
-
-
-@dataclasses.dataclass
-class EgmLinkStats:
-    """Counters of everything the link received, sent and dropped."""
-
-    egm_received: int = 0  # datagrams read from the EGM socket
-    egm_accepted: int = 0  # valid, in order, from the robot
-    egm_foreign: int = 0  # from another address: ignored
-    egm_malformed: int = 0  # did not decode as EgmRobot
-    egm_invalid: int = 0  # decoded but unusable (no seqno, wrong joint count, non-finite, wrong mtype)
-    egm_stale: int = 0  # duplicate or older sequence number
-    egm_superseded: int = 0  # accepted, but a newer one arrived before the controller asked
-    side_received: int = 0
-    side_accepted: int = 0
-    side_foreign: int = 0
-    side_malformed: int = 0
-    side_missing: int = 0  # feedback handed over before the side record of its cycle arrived
-    side_dropped: int = 0  # oldest records discarded while the controller did not collect them
-    sensor_sent: int = 0  # EgmSensor datagrams sent (commands and watchdog zeros)
-    send_errors: int = 0
-    watchdog_fires: int = 0  # missed deadlines (each stall counts once), feedback silences included
-    watchdog_silence_fires: int = 0  # of those, the robot's feedback silent for feedback_watchdog
-    watchdog_zeros_sent: int = 0
 
 
 class EgmSessionLost(LinkError):
@@ -200,8 +110,10 @@ class EgmRobotInterface(RobotInterface):
         self._latest: _RobotSample | None = None
         self._latest_at = 0.0  # perf_counter() when _latest came
         self._delivered_seqno: int | None = None
-        self._robot_addr: tuple[str, int] | None = None
-        self._side_addr: tuple[str, int] | None = None
+        self._robot = Peer(self.config.robot_host, self.config.robot_port)
+        self._robot_side = Peer(self.config.robot_host, self.config.robot_side_port)
+        self._rejects = RejectLog(log, "EGM link")
+        self._speed_limit = None if self.config.speed_limit is None else np.array(self.config.speed_limit)
         self._side_pending: list[side_channel.SideFeedback] = []
         self._side_wrench: np.ndarray | None = None
         self._side_holding = False
@@ -239,6 +151,13 @@ class EgmRobotInterface(RobotInterface):
     def _deadline_span(self) -> float:
         return self.config.control_period + self.config.watchdog_margin
 
+    def pin_robot(self, egm_port: int, side_port: int | None) -> None:
+        """Accept datagrams only from these robot ports (on ``robot_host``); before :meth:`start`."""
+        if self._io_thread is not None:
+            raise RuntimeError("pin_robot() must come before start()")
+        self._robot.port = egm_port
+        self._robot_side.port = side_port
+
     # -- RobotInterface ----------------------------------------------------------------------
 
     def start(self) -> Feedback:
@@ -272,6 +191,10 @@ class EgmRobotInterface(RobotInterface):
         with self._lock:
             if self._latest is None or self._closed:
                 raise RuntimeError("exchange() needs a started, open link")
+            qdot, clamped = clamp_speed(qdot, self._speed_limit)
+            if clamped:
+                self.stats.speed_clamped += 1
+                self._rejects.note("over-speed command", ("controller", "-"), "clamped to speed_limit")
             self._armed_since = None
             if self._stalled:
                 self._stalled = False
@@ -292,7 +215,7 @@ class EgmRobotInterface(RobotInterface):
             if self._closed:
                 return
             self._armed_since = None
-            if self._robot_addr is not None:
+            if self._robot.address is not None:
                 self._send_locked(np.zeros(N_ARM_JOINTS), Command(qdot=np.zeros(N_ARM_JOINTS), base_twist=np.zeros(3)))
             self._closed = True
         self._stop_io.set()
@@ -313,56 +236,67 @@ class EgmRobotInterface(RobotInterface):
     def handle_egm_datagram(self, data: bytes, addr: tuple[str, int]) -> bool:
         """Take one datagram from the EGM socket; True if it was accepted as fresh feedback.
 
-        Never raises on bad input: every rejection is counted in :attr:`stats`.
+        Never raises on bad input: every rejection is counted in :attr:`stats`. The datagram is
+        decoded before the lock is taken, so that a slow decode holds up no one.
         """
+        sample, reason = None, "foreign"
+        if self._robot.matches(addr):
+            sample, reason = self._sample_or_reason(data)
         with self._lock:
             self.stats.egm_received += 1
-            if not self._from_robot(addr):
-                self.stats.egm_foreign += 1
-                return False
-            try:
-                msg = EgmRobot.decode(data, self.config.force_layout)
-            except EgmDecodeError:
-                self.stats.egm_malformed += 1
-                return False
-            sample = _sample_from(msg)
-            if sample is None:
-                self.stats.egm_invalid += 1
-                return False
-            if self._latest is not None and not seqno_newer(sample.seqno, self._latest.seqno):
-                self.stats.egm_stale += 1
+            if sample is not None and not self._robot.matches(addr):
+                reason = "foreign"  # another port was paired while this one decoded
+            elif sample is not None and self._latest is not None:
+                step = seqno_step(sample.seqno, self._latest.seqno)
+                if step == 0 or step >= 1 << 31:
+                    reason = "stale"
+                elif step > SEQNO_WINDOW:
+                    reason = "seqno_jump"
+            if reason:
+                setattr(self.stats, f"egm_{reason}", getattr(self.stats, f"egm_{reason}") + 1)
+                if reason != "stale":  # stale ones are ordinary reordering on a busy host
+                    self._rejects.note(f"EgmRobot {reason}", addr)
                 return False
             if self._latest is not None and self._latest.seqno != self._delivered_seqno:
                 self.stats.egm_superseded += 1
+            self._robot.pair(addr)
             self._latest = sample
             self._latest_at = time.perf_counter()
-            self._robot_addr = (addr[0], addr[1])
             self.stats.egm_accepted += 1
             self._fresh.notify_all()
             return True
 
     def handle_side_datagram(self, data: bytes, addr: tuple[str, int]) -> bool:
-        """Take one side-channel datagram; True if it was a valid feedback record from the robot."""
+        """Take one side-channel datagram; True if it was a valid feedback record from the robot.
+
+        Screened and decoded outside the lock: only the I/O thread receives, and it alone
+        touches the side channel's receive counters and pairs its peer.
+        """
+        record = side_channel.screen(data, addr, self._robot_side, side_channel.SideFeedback, self.stats, self._rejects)
+        if record is None:
+            return False
         with self._lock:
-            record = side_channel.screen(data, addr, self.config.robot_host, side_channel.SideFeedback, self.stats)
-            if record is None:
-                return False
             self._side_pending.append(record)
             if len(self._side_pending) > _SIDE_PENDING_LIMIT:
                 # The controller has not collected them for seconds: keep the newest.
                 del self._side_pending[0]
                 self.stats.side_dropped += 1
-            self._side_addr = (addr[0], addr[1])
             self.stats.side_accepted += 1
             self._fresh.notify_all()
             return True
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _from_robot(self, addr) -> bool:
-        return addr[0] == self.config.robot_host and (
-            self.config.robot_port is None or addr[1] == self.config.robot_port
-        )
+    def _sample_or_reason(self, data: bytes) -> tuple[_RobotSample | None, str]:
+        """The feedback in a datagram, or None and why it is refused ("oversize", "malformed", "invalid")."""
+        if len(data) > MAX_EGM_DATAGRAM:
+            return None, "oversize"
+        try:
+            msg = EgmRobot.decode(data, self.config.force_layout)
+        except EgmDecodeError:
+            return None, "malformed"
+        sample = _sample_from(msg)
+        return (None, "invalid") if sample is None else (sample, "")
 
     def _deliver_locked(self) -> Feedback:
         """Hand the newest feedback to the controller and arm the watchdog (lock held)."""
@@ -407,7 +341,8 @@ class EgmRobotInterface(RobotInterface):
 
     def _send_locked(self, qdot: np.ndarray, command: Command) -> None:
         """Send an EgmSensor with speed references (and the side command) to the robot (lock held)."""
-        if self._robot_addr is None:
+        robot = self._robot.address
+        if robot is None:
             return
         self._sensor_seqno = (self._sensor_seqno + 1) & 0xFFFFFFFF
         joints, external = joints_to_egm(qdot)
@@ -416,11 +351,12 @@ class EgmRobotInterface(RobotInterface):
             speedRef=EgmSpeedRef(joints=EgmJoints(joints), externalJoints=EgmJoints(external)),
         )
         try:
-            self._egm_sock.sendto(msg.encode(self.config.force_layout), self._robot_addr)
+            self._egm_sock.sendto(msg.encode(self.config.force_layout), robot)
             self.stats.sensor_sent += 1
-            if self._side_sock is not None and self._side_addr is not None:
+            side = self._robot_side.address
+            if self._side_sock is not None and side is not None:
                 record = side_channel.SideCommand.from_command(self._sensor_seqno, command)
-                self._side_sock.sendto(record.encode(), self._side_addr)
+                self._side_sock.sendto(record.encode(), side)
         except OSError as exc:
             # A full buffer or an ICMP 'port unreachable' from a stopped robot: counted, not fatal.
             self.stats.send_errors += 1
@@ -429,6 +365,10 @@ class EgmRobotInterface(RobotInterface):
     def _io_loop(self) -> None:
         # The side socket first: its records of a cycle are sent before the cycle's EgmRobot.
         socks = [self._wake_r] + ([self._side_sock] if self._side_sock is not None else []) + [self._egm_sock]
+        # One byte over each kind's bound: a longer datagram is seen as oversized after a short copy.
+        buffers = {self._egm_sock: bytearray(MAX_EGM_DATAGRAM + 1)}
+        if self._side_sock is not None:
+            buffers[self._side_sock] = bytearray(side_channel.MAX_FEEDBACK_SIZE + 1)
         while not self._stop_io.is_set():
             timeout = self._watchdog_step()
             try:
@@ -443,15 +383,11 @@ class EgmRobotInterface(RobotInterface):
                         pass
                     continue
                 handler = self.handle_egm_datagram if sock is self._egm_sock else self.handle_side_datagram
-                for _ in range(_DRAIN_LIMIT):
-                    try:
-                        data, addr = sock.recvfrom(_MAX_DATAGRAM, socket.MSG_DONTWAIT)
-                    except (BlockingIOError, InterruptedError):
+                until = time.perf_counter() + _DRAIN_BUDGET
+                while (datagram := read_datagram(sock, buffers[sock])) is not None:
+                    handler(*datagram)
+                    if time.perf_counter() > until:
                         break
-                    except OSError:
-                        # ICMP errors surface here on Linux (e.g. the robot side went away).
-                        break
-                    handler(data, addr)
 
     def _watchdog_step(self) -> float:
         """Send zero velocity if a deadline passed; return how long the I/O loop may sleep."""

@@ -4,8 +4,8 @@
 binds an :class:`~mobitasc.io.egm.link.EgmRobotInterface` on ephemeral loopback ports, spawns a
 process that builds the robot from a picklable factory and serves it with
 :class:`~mobitasc.io.egm.server.EgmRobotServer`, and then exchanges every cycle over UDP. A pipe
-carries only the set-up and the end: the robot side's addresses, the go, and what the robot side
-returns when the session ends (its server counters and, if the robot has a ``result()`` method,
+carries only the set-up and the end: the robot side's addresses (each end then accepts datagrams
+from the other's ports only), the go, and what the robot side returns when the session ends (its server counters and, if the robot has a ``result()`` method,
 that method's picklable return value, e.g. a simulator's truth for the metrics).
 
 The session is held to time limits at every step, so that neither side waits forever on the other:
@@ -34,7 +34,8 @@ from typing import TYPE_CHECKING, Any
 
 from mobitasc.errors import LinkError
 from mobitasc.interface import Command, Feedback, RobotInterface
-from mobitasc.io.egm.link import EgmLinkConfig, EgmLinkStats, EgmRobotInterface
+from mobitasc.io.egm.link import EgmRobotInterface
+from mobitasc.io.egm.link_config import EgmLinkConfig, EgmLinkStats
 from mobitasc.io.egm.server import EgmRobotServer
 
 if TYPE_CHECKING:
@@ -149,6 +150,10 @@ class EgmRobotProcess(RobotInterface):
             self._report = message
             raise RobotProcessError(f"the robot process failed before the start: {_last_line(message[1])}")
         self.robot_egm_address, self.robot_side_address = message[1], message[2]
+        # Both ends now know each other's ports: the link takes datagrams from these alone (the
+        # server already takes them only from the link's), so no other local process can steer.
+        side = self.robot_side_address
+        self.link.pin_robot(self.robot_egm_address[1], None if side is None else side[1])
         log.info("robot process ready: EGM from %s, side channel from %s", *message[1:3])
         self._conn.send(("go",))
         return self.link.start()

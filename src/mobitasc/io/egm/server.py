@@ -9,6 +9,12 @@ kinematic fake in the tests) and behaves as the robot controller does in joint-v
   of the same cycle sent just before it;
 - it then reads its UDP queue until the next cycle; the newest valid ``EgmSensor`` speed
   reference is applied for the next period, and without a new one the last reference is kept;
+- it takes datagrams only from the controller's EGM and side ports (the address it sends to),
+  within each kind's size bound and a forward sequence-number window, and clamps speed
+  references to ``speed_limit`` as the robot controller does; the rest is counted and logged at
+  most once a second (:mod:`mobitasc.io.egm.screening`);
+- a reading it cannot put on the wire (a non-finite time stamp) is counted and dropped, and the
+  session goes on; non-finite readings themselves travel as they are (NaN is a double);
 - with no valid ``EgmSensor`` for ``comm_timeout`` (``\\CommTimeout``) it ends the session and
   stops the robot;
 - with ``faults`` (a :class:`~mobitasc.io.egm.faults.LinkFaultInjector`) it loses the datagrams that
@@ -58,7 +64,17 @@ from mobitasc.io.egm.codec import (
     MotorStateType,
     RapidCtrlExecStateType,
 )
-from mobitasc.io.egm.link import N_ARM_JOINTS, egm_to_joints, joints_to_egm, seqno_newer
+from mobitasc.io.egm.mapping import IRB14000_SPEED_LIMIT, N_ARM_JOINTS, egm_to_joints, joints_to_egm
+from mobitasc.io.egm.screening import (
+    MAX_EGM_DATAGRAM,
+    SEQNO_WINDOW,
+    Peer,
+    RejectLog,
+    clamp_speed,
+    read_datagram,
+    seqno_newer,
+    seqno_step,
+)
 
 if typing.TYPE_CHECKING:  # the simulator's import stays out of a bare server
     from mobitasc.io.egm.faults import LinkFaultInjector
@@ -67,8 +83,7 @@ __all__ = ["EgmRobotServer", "EgmServerStats", "serve"]
 
 log = logging.getLogger(__name__)
 
-_MAX_DATAGRAM = 65535
-_DRAIN_LIMIT = 256
+_DRAIN_BUDGET = 0.0005  # s spent reading one socket before the cycle's deadline is looked at again
 
 
 @dataclasses.dataclass
@@ -78,14 +93,20 @@ class EgmServerStats:
     cycles: int = 0  # EgmRobot datagrams sent
     sensor_received: int = 0
     sensor_accepted: int = 0  # valid and newer than the last one
-    sensor_foreign: int = 0
+    sensor_foreign: int = 0  # from another address or port than the controller's EGM port
+    sensor_oversize: int = 0  # longer than MAX_EGM_DATAGRAM: not decoded
     sensor_malformed: int = 0
     sensor_invalid: int = 0  # decoded, but no usable 7-axis finite speedRef
     sensor_stale: int = 0
+    sensor_seqno_jump: int = 0  # a sequence number more than SEQNO_WINDOW ahead
+    sensor_clamped: int = 0  # accepted references with a joint above speed_limit, applied clamped
     side_received: int = 0
     side_accepted: int = 0
     side_foreign: int = 0
+    side_oversize: int = 0
     side_malformed: int = 0
+    side_stale: int = 0  # side commands not newer than the last one (or past the window)
+    unencodable: int = 0  # feedback records that could not be put on the wire (dropped)
     send_errors: int = 0
     overruns: int = 0  # cycles that started more than a period late
     # Lost by injected link faults: EgmRobot and EgmSensor datagrams, side records either way.
@@ -116,12 +137,22 @@ class EgmRobotServer:
         on_sensor: Callable[[float, np.ndarray], None] | None = None,
         on_cycle: Callable[[float, int], None] | None = None,
         faults: LinkFaultInjector | None = None,
+        speed_limit=IRB14000_SPEED_LIMIT,
     ):
         if not (math.isfinite(comm_timeout) and comm_timeout > 0):
             raise ValueError(f"comm_timeout = {comm_timeout!r} must be a positive number of seconds")
         self.robot = robot
         self.controller_egm = (controller_host, controller_egm_port)
         self.controller_side = None if controller_side_port is None else (controller_host, controller_side_port)
+        # The controller answers from the ports it listens on: those are the only sources taken.
+        self._controller = Peer(controller_host, controller_egm_port)
+        self._controller_side = Peer(controller_host, controller_side_port)
+        self._rejects = RejectLog(log, "EGM robot")
+        self.speed_limit = None if speed_limit is None else np.asarray(speed_limit, dtype=np.float64)
+        if self.speed_limit is not None and not (
+            self.speed_limit.shape == (N_ARM_JOINTS,) and np.all(np.isfinite(self.speed_limit) & (self.speed_limit > 0))
+        ):
+            raise ValueError(f"speed_limit = {speed_limit!r} must be {N_ARM_JOINTS} positive rad/s or None")
         self.comm_timeout = comm_timeout
         self.force_layout = force_layout
         # Observers for tests and timing: (perf_counter time, qdot rad/s) of each accepted
@@ -137,6 +168,10 @@ class EgmRobotServer:
         if self.controller_side is not None:
             self._side_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self._side_sock.bind((bind_host, side_port))
+        # One byte over each kind's bound: a longer datagram is seen as oversized after a short copy.
+        self._buffers = {self._egm_sock: bytearray(MAX_EGM_DATAGRAM + 1)}
+        if self._side_sock is not None:
+            self._buffers[self._side_sock] = bytearray(side_channel.MAX_COMMAND_SIZE + 1)
         self._qdot = np.zeros(N_ARM_JOINTS)
         self._sensor_seqno: int | None = None
         self._base_twist: np.ndarray | None = None
@@ -208,24 +243,18 @@ class EgmRobotServer:
     def handle_sensor_datagram(self, data: bytes, addr: tuple[str, int]) -> bool:
         """Take one datagram from the EGM socket; True if it became the current speed reference."""
         self.stats.sensor_received += 1
-        if addr[0] != self.controller_egm[0]:
-            self.stats.sensor_foreign += 1
+        qdot, reason = None, "foreign"
+        if self._controller.matches(addr):
+            qdot, reason = self._reference_or_reason(data)
+        if reason:
+            setattr(self.stats, f"sensor_{reason}", getattr(self.stats, f"sensor_{reason}") + 1)
+            if reason != "stale":  # stale ones are ordinary reordering on a busy host
+                self._rejects.note(f"EgmSensor {reason}", addr)
             return False
-        try:
-            msg = EgmSensor.decode(data, self.force_layout)
-        except EgmDecodeError:
-            self.stats.sensor_malformed += 1
-            return False
-        qdot = _speed_ref(msg)
-        if qdot is None:
-            self.stats.sensor_invalid += 1
-            return False
-        seqno = msg.header.seqno if msg.header is not None else None
-        if seqno is not None and self._sensor_seqno is not None and not seqno_newer(seqno, self._sensor_seqno):
-            self.stats.sensor_stale += 1
-            return False
-        if seqno is not None:
-            self._sensor_seqno = seqno
+        qdot, clamped = clamp_speed(qdot, self.speed_limit)
+        if clamped:
+            self.stats.sensor_clamped += 1
+            self._rejects.note("over-speed EgmSensor", addr, "clamped to speed_limit")
         self._qdot = qdot
         self._last_heard = time.perf_counter()
         self.stats.sensor_accepted += 1
@@ -235,10 +264,13 @@ class EgmRobotServer:
 
     def handle_side_datagram(self, data: bytes, addr: tuple[str, int]) -> bool:
         """Take one side-channel datagram; True if it was a newer command from the controller."""
-        record = side_channel.screen(data, addr, self.controller_egm[0], side_channel.SideCommand, self.stats)
+        record = side_channel.screen(
+            data, addr, self._controller_side, side_channel.SideCommand, self.stats, self._rejects
+        )
         if record is None:
             return False
         if self._side_seqno is not None and not seqno_newer(record.seqno, self._side_seqno):
+            self.stats.side_stale += 1
             return False
         self._side_seqno = record.seqno
         self._base_twist = record.base_twist
@@ -249,22 +281,41 @@ class EgmRobotServer:
 
     # -- internals ---------------------------------------------------------------------------
 
+    def _reference_or_reason(self, data: bytes) -> tuple[np.ndarray | None, str]:
+        """A newer speed reference (rad/s) in a datagram, or None and why it is refused."""
+        if len(data) > MAX_EGM_DATAGRAM:
+            return None, "oversize"
+        try:
+            msg = EgmSensor.decode(data, self.force_layout)
+        except EgmDecodeError:
+            return None, "malformed"
+        qdot = _speed_ref(msg)
+        if qdot is None:
+            return None, "invalid"
+        seqno = msg.header.seqno if msg.header is not None else None
+        if seqno is not None and self._sensor_seqno is not None:
+            step = seqno_step(seqno, self._sensor_seqno)
+            if step == 0 or step >= 1 << 31:
+                return None, "stale"
+            if step > SEQNO_WINDOW:
+                return None, "seqno_jump"
+        if seqno is not None:
+            self._sensor_seqno = seqno
+        return qdot, ""
+
     def _receive_until(self, socks, deadline: float) -> None:
         while (remaining := deadline - time.perf_counter()) > 0:
             readable, _, _ = select.select(socks, [], [], remaining)
             for sock in readable:
                 egm = sock is self._egm_sock
                 handler = self.handle_sensor_datagram if egm else self.handle_side_datagram
-                for _ in range(_DRAIN_LIMIT):
-                    try:
-                        data, addr = sock.recvfrom(_MAX_DATAGRAM, socket.MSG_DONTWAIT)
-                    except (BlockingIOError, InterruptedError):
+                until = time.perf_counter() + _DRAIN_BUDGET
+                # An ICMP 'port unreachable' while the controller is not up yet also ends the drain.
+                while (datagram := read_datagram(sock, self._buffers[sock])) is not None:
+                    if not self._lose("to_robot", "egm" if egm else "side"):
+                        handler(*datagram)
+                    if time.perf_counter() > until:
                         break
-                    except OSError:
-                        break  # ICMP 'port unreachable' while the controller is not up yet
-                    if self._lose("to_robot", "egm" if egm else "side"):
-                        continue
-                    handler(data, addr)
 
     def _lose(self, direction: str, channel: str) -> str | None:
         """The link fault that loses this datagram (counted), or None."""
@@ -283,32 +334,22 @@ class EgmRobotServer:
     def _send_feedback(self, seqno: int, feedback: Feedback, elapsed: float) -> str | None:
         """Send the cycle's side records and EgmRobot; the link fault that lost the EgmRobot, if one did."""
         self._robot_time = feedback.time
-        joints, external = joints_to_egm(feedback.q)
-        force = None
-        if feedback.wrench is not None:
-            fc_active = False if self.force_layout is ForceLayout.RW_6_07 else None
-            force = EgmMeasuredForce(fcActive=fc_active, force=[float(f) for f in feedback.wrench])
-        msg = EgmRobot(
-            header=EgmHeader(seqno=seqno, tm=int(elapsed * 1e3) & 0xFFFFFFFF, mtype=MessageType.MSGTYPE_DATA),
-            feedBack=EgmFeedBack(
-                joints=EgmJoints(joints), externalJoints=EgmJoints(external), time=EgmClock.from_seconds(feedback.time)
-            ),
-            motorState=EgmMotorState(MotorStateType.MOTORS_ON),
-            mciState=EgmMCIState(MCIStateType.MCI_RUNNING),
-            rapidExecState=EgmRapidCtrlExecState(RapidCtrlExecStateType.RAPID_RUNNING),
-            measuredForce=force,
-        )
+        try:
+            wire = self._egm_robot(seqno, feedback, elapsed).encode(self.force_layout)
+        except ValueError as error:  # EgmEncodeError: a non-finite feedback time, say
+            wire = None
+            self.stats.unencodable += 1
+            self._rejects.note("unencodable EgmRobot", self.controller_egm, str(error))
         try:
             if self._side_sock is not None:
                 # Sent first, so the records of a cycle are queued when its EgmRobot arrives.
                 for record in side_channel.feedback_records(
-                    seqno, feedback.measurements, feedback.wrench, feedback.gripper_holding
+                    seqno, self._wire_measurements(feedback.measurements), feedback.wrench, feedback.gripper_holding
                 ):
                     if not self._lose("to_controller", "side"):
                         self._side_sock.sendto(record.encode(), self.controller_side)
             lost = self._lose("to_controller", "egm")
-            if lost is None:
-                wire = msg.encode(self.force_layout)
+            if lost is None and wire is not None:
                 t_send = time.perf_counter()
                 self._egm_sock.sendto(wire, self.controller_egm)
                 if self.on_cycle is not None:
@@ -319,6 +360,36 @@ class EgmRobotServer:
             log.debug("EGM feedback send failed: %s", exc)
         self.stats.cycles += 1
         return lost
+
+    def _egm_robot(self, seqno: int, feedback: Feedback, elapsed: float) -> EgmRobot:
+        joints, external = joints_to_egm(feedback.q)
+        force = None
+        if feedback.wrench is not None:
+            fc_active = False if self.force_layout is ForceLayout.RW_6_07 else None
+            force = EgmMeasuredForce(fcActive=fc_active, force=[float(f) for f in feedback.wrench])
+        return EgmRobot(
+            header=EgmHeader(seqno=seqno, tm=int(elapsed * 1e3) & 0xFFFFFFFF, mtype=MessageType.MSGTYPE_DATA),
+            feedBack=EgmFeedBack(
+                joints=EgmJoints(joints), externalJoints=EgmJoints(external), time=EgmClock.from_seconds(feedback.time)
+            ),
+            motorState=EgmMotorState(MotorStateType.MOTORS_ON),
+            mciState=EgmMCIState(MCIStateType.MCI_RUNNING),
+            rapidExecState=EgmRapidCtrlExecState(RapidCtrlExecStateType.RAPID_RUNNING),
+            measuredForce=force,
+        )
+
+    def _wire_measurements(self, measurements) -> list:
+        """The measurements the side channel can carry: non-finite values travel, non-finite times cannot."""
+        kept = []
+        for m in measurements:
+            if math.isfinite(m.t_capture) and math.isfinite(m.t_arrival):
+                kept.append(m)
+            else:
+                self.stats.unencodable += 1
+                self._rejects.note(
+                    "unencodable measurement", self.controller_side, f"{m.sensor} with a non-finite time"
+                )
+        return kept
 
 
 def _speed_ref(msg: EgmSensor) -> np.ndarray | None:

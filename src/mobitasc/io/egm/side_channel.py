@@ -21,9 +21,12 @@ Wire format (little-endian, every datagram self-contained)::
              flags u8        bit0 base twist follows, bit1 gripper command given, bit2 gripper on
              [base twist 3 x f64]
 
-The value width of each sensor is fixed (imu, wheel, camera: 3; ft: 6). Decoding checks the magic,
-version, kind, flags, sensor indices, exact length and that every float is finite; anything else
-raises :class:`SideChannelError`.
+The value width of each sensor is fixed (imu, wheel, camera: 3; ft: 6), so each kind has a
+largest size (:data:`MAX_FEEDBACK_SIZE`, :data:`MAX_COMMAND_SIZE`), checked before decoding.
+Decoding checks the magic, version, kind, flags, sensor indices, exact length and that the time
+stamps and the base twist are finite; anything else raises :class:`SideChannelError`. Readings
+(measurement values, the wrench) may be NaN or infinite: a broken sensor's reading is carried as
+it is, as the in-process simulation hands it over, and the controller's checks judge it.
 """
 
 from __future__ import annotations
@@ -36,8 +39,11 @@ import numpy as np
 
 from mobitasc.errors import MobitascError
 from mobitasc.interface import SENSORS, Command, Measurement
+from mobitasc.io.egm.screening import Peer, RejectLog
 
 __all__ = [
+    "MAX_COMMAND_SIZE",
+    "MAX_FEEDBACK_SIZE",
     "MAX_MEASUREMENTS_PER_RECORD",
     "SENSOR_WIDTH",
     "SideChannelError",
@@ -66,6 +72,14 @@ _MEAS_HEAD = struct.Struct("<Bdd")
 _F_HOLDING, _F_WRENCH, _F_LAST = 1, 2, 4
 _F_TWIST, _F_GRIPPER_GIVEN, _F_GRIPPER_ON = 1, 2, 4
 
+MAX_FEEDBACK_SIZE = (
+    _HEADER.size
+    + _FEEDBACK.size
+    + 8 * 6
+    + MAX_MEASUREMENTS_PER_RECORD * (_MEAS_HEAD.size + 8 * max(SENSOR_WIDTH.values()))
+)
+MAX_COMMAND_SIZE = _HEADER.size + _COMMAND.size + 8 * 3
+
 
 class SideChannelError(MobitascError, ValueError):
     """A side-channel datagram is malformed."""
@@ -93,14 +107,15 @@ class SideFeedback:
         parts = []
         if self.wrench is not None:
             flags |= _F_WRENCH
-            parts.append(_floats(self.wrench, 6, "SideFeedback.wrench"))
+            parts.append(_floats(self.wrench, 6, "SideFeedback.wrench", finite=False))
         for m in self.measurements:
             if m.sensor not in SENSOR_WIDTH:
                 raise ValueError(f"Measurement.sensor {m.sensor!r} is not one of {SENSORS}")
             head = _MEAS_HEAD.pack(
                 SENSORS.index(m.sensor), _finite(m.t_capture, "t_capture"), _finite(m.t_arrival, "t_arrival")
             )
-            parts.append(head + _floats(m.values, SENSOR_WIDTH[m.sensor], f"Measurement({m.sensor}).values"))
+            values = _floats(m.values, SENSOR_WIDTH[m.sensor], f"Measurement({m.sensor}).values", finite=False)
+            parts.append(head + values)
         return (
             _HEADER.pack(MAGIC, VERSION, _KIND_FEEDBACK)
             + _FEEDBACK.pack(self.seqno, flags, len(self.measurements))
@@ -166,24 +181,39 @@ def decode(data) -> SideFeedback | SideCommand:
     raise SideChannelError(f"unknown record kind {kind} (1 feedback, 2 command)")
 
 
-def screen(data, addr: tuple[str, int], host: str, expected: type, stats):
-    """The record of a datagram from ``host`` of the ``expected`` kind, or None; counts on ``stats``.
+def max_size(expected: type) -> int:
+    """The largest datagram a record of kind ``expected`` (SideFeedback or SideCommand) can be."""
+    return MAX_FEEDBACK_SIZE if expected is SideFeedback else MAX_COMMAND_SIZE
 
-    Both ends screen alike: every datagram counts in ``side_received``, one from another host in
-    ``side_foreign``, a malformed one or one of the wrong kind in ``side_malformed``.
+
+def screen(data, addr: tuple[str, int], peer: Peer, expected: type, stats, rejects: RejectLog):
+    """The record of a datagram from ``peer`` of the ``expected`` kind, or None; counts on ``stats``.
+
+    Both ends screen alike: every datagram counts in ``side_received``, one from another address
+    or port in ``side_foreign``, one longer than the kind allows in ``side_oversize`` (not
+    decoded), a malformed one or one of the wrong kind in ``side_malformed``. A valid record pairs
+    an unpaired ``peer`` with its port. Every refusal is noted on ``rejects``.
     """
     stats.side_received += 1
-    if addr[0] != host:
+    if not peer.matches(addr):
         stats.side_foreign += 1
+        rejects.note("side-channel foreign", addr)
+        return None
+    if len(data) > max_size(expected):
+        stats.side_oversize += 1
+        rejects.note("side-channel oversize", addr, f"over {max_size(expected)} bytes")
         return None
     try:
         record = decode(data)
-    except SideChannelError:
+    except SideChannelError as error:
         stats.side_malformed += 1
+        rejects.note("side-channel malformed", addr, str(error))
         return None
     if not isinstance(record, expected):
         stats.side_malformed += 1
+        rejects.note("side-channel malformed", addr, f"a {type(record).__name__}, expected {expected.__name__}")
         return None
+    peer.pair(addr)
     return record
 
 
@@ -197,7 +227,7 @@ def _decode_feedback(data: bytes) -> SideFeedback:
         raise SideChannelError(f"feedback flags 0x{flags:02x} use undefined bits")
     wrench = None
     if flags & _F_WRENCH:
-        wrench, pos = _read_floats(data, pos, 6, "wrench")
+        wrench, pos = _read_floats(data, pos, 6, "wrench", finite=False)
     measurements = []
     for i in range(count):
         if len(data) < pos + _MEAS_HEAD.size:
@@ -209,7 +239,7 @@ def _decode_feedback(data: bytes) -> SideFeedback:
         sensor = SENSORS[index]
         if not (math.isfinite(t_capture) and math.isfinite(t_arrival)):
             raise SideChannelError(f"measurement {i} ({sensor}): non-finite time stamp")
-        values, pos = _read_floats(data, pos, SENSOR_WIDTH[sensor], f"measurement {i} ({sensor}) values")
+        values, pos = _read_floats(data, pos, SENSOR_WIDTH[sensor], f"measurement {i} ({sensor}) values", finite=False)
         measurements.append(Measurement(sensor=sensor, t_capture=t_capture, t_arrival=t_arrival, values=values))
     if pos != len(data):
         raise SideChannelError(f"feedback record has {len(data) - pos} trailing bytes")
@@ -248,20 +278,20 @@ def _finite(x, name: str) -> float:
     return x
 
 
-def _floats(values, n: int, name: str) -> bytes:
+def _floats(values, n: int, name: str, finite: bool = True) -> bytes:
     arr = np.asarray(values, dtype=np.float64)
     if arr.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr}")
     return arr.astype("<f8").tobytes()
 
 
-def _read_floats(data: bytes, pos: int, n: int, name: str) -> tuple[np.ndarray, int]:
+def _read_floats(data: bytes, pos: int, n: int, name: str, finite: bool = True) -> tuple[np.ndarray, int]:
     end = pos + 8 * n
     if len(data) < end:
         raise SideChannelError(f"{name} truncated: need {8 * n} bytes, {len(data) - pos} left")
     arr = np.frombuffer(data, dtype="<f8", count=n, offset=pos).astype(np.float64)
-    if not np.all(np.isfinite(arr)):
+    if finite and not np.all(np.isfinite(arr)):
         raise SideChannelError(f"{name} not finite: {arr}")
     return arr, end
