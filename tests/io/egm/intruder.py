@@ -83,3 +83,45 @@ def flood(targets: list[tuple[str, int]], size: int, rate: float, duration: floa
             time.sleep(0.0005)
     queue.put((start, time.perf_counter(), sent))
     sock.close()
+
+
+def fuzz_pool(rng: np.random.Generator, size: int) -> list[bytes]:
+    """Datagrams to fuzz with: mutations of valid messages of every kind, and random payloads up to 64 KB."""
+    valid = [data for i in range(32) for data in spoofed_datagrams(100 + i, 0.004 * i).values()]
+    pool = []
+    for _ in range(size):
+        base = bytearray(valid[rng.integers(len(valid))])
+        kind = rng.integers(4)
+        if kind == 0:  # truncated
+            pool.append(bytes(base[: rng.integers(len(base))]))
+        elif kind == 1:  # bytes overwritten
+            for i in rng.integers(0, len(base), rng.integers(1, 6)):
+                base[i] = rng.integers(256)
+            pool.append(bytes(base))
+        elif kind == 2:  # unchanged: well-formed, in sequence, from the wrong port
+            pool.append(bytes(base))
+        else:  # random, up to the largest UDP payload
+            pool.append(rng.bytes(int(rng.choice([rng.integers(0, 2048), rng.integers(0, 65508)]))))
+    return pool
+
+
+def fuzz(targets: list[tuple[str, int]], count: int, rate: float, queue) -> None:
+    """Send ``count`` datagrams from a pool of fuzzed ones, round robin over ``targets``, at ``rate`` a second."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
+    sock.bind(("127.0.0.1", 0))
+    pool = fuzz_pool(np.random.default_rng(16), 4096)
+    start = time.perf_counter()
+    sent = send_errors = 0
+    batch = 1000
+    for first in range(0, count, batch):
+        for i in range(first, min(first + batch, count)):
+            try:
+                sock.sendto(pool[i % len(pool)], targets[i % len(targets)])
+                sent += 1
+            except OSError:  # a full send buffer: the datagram is lost, as on a busy host
+                send_errors += 1
+        while time.perf_counter() < start + (first + batch) / rate:
+            time.sleep(0.0005)
+    queue.put((time.perf_counter() - start, sent, send_errors))
+    sock.close()

@@ -123,7 +123,7 @@ def test_flood_of_large_datagrams_stalls_neither_control_nor_watchdog(caplog):
         link.start()
         t0 = time.perf_counter()
         # The robot's ports are those its feedback came from (paired); the flood goes to them too.
-        targets = [link.egm_address, link.side_address, link._robot.address, link._robot_side.address]
+        targets = [link.egm_address, link.side_address, link.robot_address, link.robot_side_address]
         flooder = ctx.Process(target=intruder.flood, args=(targets, FLOOD_SIZE, FLOOD_RATE, FLOOD_S + 1.0, flood_queue))
         flooder.start()
         lost_at = None
@@ -165,3 +165,74 @@ def test_flood_of_large_datagrams_stalls_neither_control_nor_watchdog(caplog):
     # The flood reached the ports and was refused there, not decoded.
     assert link.stats.egm_foreign + link.stats.egm_oversize > 0.5 * FLOOD_RATE * FLOOD_S
     assert server_stats["sensor_foreign"] + server_stats["sensor_oversize"] > 0.5 * FLOOD_RATE * FLOOD_S
+
+
+FUZZ_COUNT = 1_000_000
+FUZZ_RATE = 30_000.0  # datagrams a second, over the four ports
+
+
+def test_a_million_fuzzed_datagrams_through_real_sockets_move_nothing():
+    """1,000,000 fuzzed datagrams into the four ports of a running session, at 30,000 a second.
+
+    Measured here (2 shared cores, four busy processes): 33 s; about 80 % of the datagrams reach
+    their port (the kernel drops the rest when a queue is full), and the session keeps 250 Hz with
+    no watchdog fire. At 50,000 a second the receiving Python threads fall behind and the
+    genuine feedback drowns in the full queues: the session is lost (to its watchdog and
+    feedback_timeout, a safe end). A foreign datagram is refused on its source before it is
+    decoded; the decoder itself is fuzzed through the receive handlers in test_fuzz.py.
+    """
+    config = EgmLinkConfig(egm_port=0, side_port=0, start_timeout=20.0, feedback_timeout=1.0)
+    link = EgmRobotInterface(config)
+    ctx = multiprocessing.get_context("spawn")
+    robot_queue, fuzz_queue = ctx.Queue(), ctx.Queue()
+    robot = ctx.Process(
+        target=serve_recording,
+        args=(robot_queue,),
+        kwargs=dict(
+            controller_egm_port=link.egm_address[1], controller_side_port=link.side_address[1], comm_timeout=1.0
+        ),
+    )
+    robot.start()
+    commands = _commands(50)
+    sent_commands = []
+    try:
+        link.start()
+        targets = [link.egm_address, link.side_address, link.robot_address, link.robot_side_address]
+        fuzzer = ctx.Process(target=intruder.fuzz, args=(targets, FUZZ_COUNT, FUZZ_RATE, fuzz_queue))
+        fuzzer.start()
+        k = 0
+        while fuzz_queue.empty() and k < 250 * 120:
+            qdot = commands[k % len(commands)]
+            link.exchange(Command(qdot=qdot, base_twist=np.zeros(3)))
+            sent_commands.append(qdot)
+            k += 1
+        took, sent, send_errors = fuzz_queue.get(timeout=10.0)
+        assert link._io_thread.is_alive()  # the receive thread survived all of it
+        link.stop()
+        server_stats, received, _ = robot_queue.get(timeout=20.0)
+    finally:
+        link.stop()
+        for proc in (robot, fuzzer):
+            proc.join(timeout=10.0)
+            if proc.is_alive():
+                proc.kill()
+    s = link.stats
+    arrived_link = s.egm_foreign + s.side_foreign
+    arrived_robot = server_stats["sensor_foreign"] + server_stats["side_foreign"]
+    print(
+        f"\nfuzz through sockets: {sent} datagrams sent in {took:.1f} s ({send_errors} not sent); "
+        f"refused as foreign: link {arrived_link}, robot {arrived_robot}; {k} control cycles meanwhile, "
+        f"link stale {s.egm_stale}, superseded {s.egm_superseded}, watchdog fires {s.watchdog_fires}"
+    )
+    assert sent + send_errors == FUZZ_COUNT and sent > 0.99 * FUZZ_COUNT
+    assert took < 60.0
+    assert robot.exitcode == 0 and server_stats["ended_by"] in ("stop_event", "comm_timeout")
+    # Nothing the fuzzer sent was used: every datagram that arrived was refused on its source ...
+    assert s.egm_received == s.egm_accepted + s.egm_foreign + s.egm_stale
+    assert s.egm_malformed == s.egm_invalid == s.egm_oversize == s.side_malformed == s.side_oversize == 0
+    assert server_stats["sensor_malformed"] == server_stats["sensor_invalid"] == 0
+    assert arrived_link > 0.5 * sent / 2 and arrived_robot > 0.5 * sent / 2
+    # ... and the arm moved only as commanded: every reference it took is one the controller sent.
+    genuine = np.vstack([commands, np.zeros(7)])
+    for _, qdot in received:
+        assert np.min(np.max(np.abs(genuine - qdot), axis=1)) < 1e-12

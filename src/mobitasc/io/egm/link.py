@@ -142,6 +142,16 @@ class EgmRobotInterface(RobotInterface):
         return None if self._side_sock is None else self._side_sock.getsockname()
 
     @property
+    def robot_address(self) -> tuple[str, int] | None:
+        """The robot's EGM address once its port is pinned or paired, else None."""
+        return self._robot.address
+
+    @property
+    def robot_side_address(self) -> tuple[str, int] | None:
+        """The robot's side-channel address once its port is pinned or paired, else None."""
+        return self._robot_side.address
+
+    @property
     def watchdog_deadline(self) -> float | None:
         """``time.perf_counter()`` by which the next command is due, or None when none is due."""
         with self._lock:
