@@ -39,9 +39,7 @@ channel (a bare ABB controller) measurements are empty and the wrench comes from
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import math
 import select
 import socket
 import sys
@@ -53,9 +51,10 @@ import numpy as np
 from mobitasc.errors import LinkError
 from mobitasc.interface import Command, Feedback, Measurement, RobotInterface
 from mobitasc.io.egm import side_channel
-from mobitasc.io.egm.codec import EgmDecodeError, EgmHeader, EgmJoints, EgmRobot, EgmSensor, EgmSpeedRef, MessageType
+from mobitasc.io.egm.codec import EgmDecodeError, EgmRobot
 from mobitasc.io.egm.link_config import EgmLinkConfig, EgmLinkStats
-from mobitasc.io.egm.mapping import N_ARM_JOINTS, egm_to_joints, joints_to_egm
+from mobitasc.io.egm.mapping import N_ARM_JOINTS
+from mobitasc.io.egm.messages import RobotSample, correction_message, robot_sample
 from mobitasc.io.egm.screening import (
     MAX_EGM_DATAGRAM,
     SEQNO_WINDOW,
@@ -80,14 +79,6 @@ class EgmSessionLost(LinkError):
     """No fresh feedback from the robot within ``feedback_timeout``; zero velocity was sent."""
 
 
-@dataclasses.dataclass
-class _RobotSample:
-    seqno: int
-    time: float
-    q: np.ndarray
-    wrench: np.ndarray | None
-
-
 class EgmRobotInterface(RobotInterface):
     """The controller's view of an ABB arm driven through EGM (plus the optional side channel).
 
@@ -107,7 +98,7 @@ class EgmRobotInterface(RobotInterface):
         if self.config.side_port is not None:
             self._side_sock = _bound_socket(self.config.bind_host, self.config.side_port)
         # Robot state as last received (guarded by _lock).
-        self._latest: _RobotSample | None = None
+        self._latest: RobotSample | None = None
         self._latest_at = 0.0  # perf_counter() when _latest came
         self._delivered_seqno: int | None = None
         self._robot = Peer(self.config.robot_host, self.config.robot_port)
@@ -297,7 +288,7 @@ class EgmRobotInterface(RobotInterface):
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _sample_or_reason(self, data: bytes) -> tuple[_RobotSample | None, str]:
+    def _sample_or_reason(self, data: bytes) -> tuple[RobotSample | None, str]:
         """The feedback in a datagram, or None and why it is refused ("oversize", "malformed", "invalid")."""
         if len(data) > MAX_EGM_DATAGRAM:
             return None, "oversize"
@@ -305,7 +296,7 @@ class EgmRobotInterface(RobotInterface):
             msg = EgmRobot.decode(data, self.config.force_layout)
         except EgmDecodeError:
             return None, "malformed"
-        sample = _sample_from(msg)
+        sample = robot_sample(msg)
         return (None, "invalid") if sample is None else (sample, "")
 
     def _deliver_locked(self) -> Feedback:
@@ -355,11 +346,7 @@ class EgmRobotInterface(RobotInterface):
         if robot is None:
             return
         self._sensor_seqno = (self._sensor_seqno + 1) & 0xFFFFFFFF
-        joints, external = joints_to_egm(qdot)
-        msg = EgmSensor(
-            header=EgmHeader(seqno=self._sensor_seqno, tm=0, mtype=MessageType.MSGTYPE_CORRECTION),
-            speedRef=EgmSpeedRef(joints=EgmJoints(joints), externalJoints=EgmJoints(external)),
-        )
+        msg = correction_message(self._sensor_seqno, qdot)
         try:
             self._egm_sock.sendto(msg.encode(self.config.force_layout), robot)
             self.stats.sensor_sent += 1
@@ -435,30 +422,3 @@ def _bound_socket(host: str, port: int) -> socket.socket:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     return sock
-
-
-def _sample_from(msg: EgmRobot) -> _RobotSample | None:
-    """The usable content of an EgmRobot, or None when it lacks what the controller needs."""
-    header, fb = msg.header, msg.feedBack
-    if header is None or header.seqno is None:
-        return None
-    if header.mtype is not None and header.mtype is not MessageType.MSGTYPE_DATA:
-        return None
-    if fb is None or fb.joints is None or fb.externalJoints is None:
-        return None
-    if len(fb.joints.joints) != 6 or len(fb.externalJoints.joints) < 1:
-        return None
-    if fb.time is not None:
-        t = fb.time.seconds()
-    elif header.tm is not None:
-        t = header.tm * 1e-3  # protocol V1.0 has no feedback time
-    else:
-        return None
-    if not all(math.isfinite(x) for x in fb.joints.joints + fb.externalJoints.joints[:1]):
-        return None
-    q = egm_to_joints(fb.joints.joints, fb.externalJoints.joints)
-    wrench = None
-    force = msg.measuredForce.force if msg.measuredForce is not None else []
-    if len(force) == 6 and all(math.isfinite(f) for f in force):
-        wrench = np.array(force, dtype=np.float64)
-    return _RobotSample(seqno=header.seqno, time=t, q=q, wrench=wrench)

@@ -47,24 +47,12 @@ import numpy as np
 from mobitasc.interface import Command, Feedback, RobotInterface
 from mobitasc.io.egm import side_channel
 from mobitasc.io.egm.codec import (
-    EgmClock,
     EgmDecodeError,
-    EgmFeedBack,
-    EgmHeader,
-    EgmJoints,
-    EgmMCIState,
-    EgmMeasuredForce,
-    EgmMotorState,
-    EgmRapidCtrlExecState,
-    EgmRobot,
     EgmSensor,
     ForceLayout,
-    MCIStateType,
-    MessageType,
-    MotorStateType,
-    RapidCtrlExecStateType,
 )
-from mobitasc.io.egm.mapping import IRB14000_SPEED_LIMIT, N_ARM_JOINTS, egm_to_joints, joints_to_egm
+from mobitasc.io.egm.mapping import IRB14000_SPEED_LIMIT, N_ARM_JOINTS
+from mobitasc.io.egm.messages import feedback_message, speed_reference
 from mobitasc.io.egm.screening import (
     MAX_EGM_DATAGRAM,
     SEQNO_WINDOW,
@@ -289,7 +277,7 @@ class EgmRobotServer:
             msg = EgmSensor.decode(data, self.force_layout)
         except EgmDecodeError:
             return None, "malformed"
-        qdot = _speed_ref(msg)
+        qdot = speed_reference(msg)
         if qdot is None:
             return None, "invalid"
         seqno = msg.header.seqno if msg.header is not None else None
@@ -335,7 +323,7 @@ class EgmRobotServer:
         """Send the cycle's side records and EgmRobot; the link fault that lost the EgmRobot, if one did."""
         self._robot_time = feedback.time
         try:
-            wire = self._egm_robot(seqno, feedback, elapsed).encode(self.force_layout)
+            wire = feedback_message(seqno, feedback, elapsed, self.force_layout).encode(self.force_layout)
         except ValueError as error:  # EgmEncodeError: a non-finite feedback time, say
             wire = None
             self.stats.unencodable += 1
@@ -361,23 +349,6 @@ class EgmRobotServer:
         self.stats.cycles += 1
         return lost
 
-    def _egm_robot(self, seqno: int, feedback: Feedback, elapsed: float) -> EgmRobot:
-        joints, external = joints_to_egm(feedback.q)
-        force = None
-        if feedback.wrench is not None:
-            fc_active = False if self.force_layout is ForceLayout.RW_6_07 else None
-            force = EgmMeasuredForce(fcActive=fc_active, force=[float(f) for f in feedback.wrench])
-        return EgmRobot(
-            header=EgmHeader(seqno=seqno, tm=int(elapsed * 1e3) & 0xFFFFFFFF, mtype=MessageType.MSGTYPE_DATA),
-            feedBack=EgmFeedBack(
-                joints=EgmJoints(joints), externalJoints=EgmJoints(external), time=EgmClock.from_seconds(feedback.time)
-            ),
-            motorState=EgmMotorState(MotorStateType.MOTORS_ON),
-            mciState=EgmMCIState(MCIStateType.MCI_RUNNING),
-            rapidExecState=EgmRapidCtrlExecState(RapidCtrlExecStateType.RAPID_RUNNING),
-            measuredForce=force,
-        )
-
     def _wire_measurements(self, measurements) -> list:
         """The measurements the side channel can carry: non-finite values travel, non-finite times cannot."""
         kept = []
@@ -390,18 +361,6 @@ class EgmRobotServer:
                     "unencodable measurement", self.controller_side, f"{m.sensor} with a non-finite time"
                 )
         return kept
-
-
-def _speed_ref(msg: EgmSensor) -> np.ndarray | None:
-    """The 7-axis joint speed reference in rad/s, or None when the message has none usable."""
-    ref = msg.speedRef
-    if ref is None or ref.joints is None or ref.externalJoints is None:
-        return None
-    if len(ref.joints.joints) != 6 or len(ref.externalJoints.joints) < 1:
-        return None
-    if not all(math.isfinite(x) for x in ref.joints.joints + ref.externalJoints.joints[:1]):
-        return None
-    return egm_to_joints(ref.joints.joints, ref.externalJoints.joints)
 
 
 def serve(
