@@ -1,10 +1,13 @@
 """EgmRobotProcess: a robot in a spawned process behind EGM, its result at the end, its failures."""
 
+import socket
+
 import numpy as np
 import pytest
 
 from mobitasc.interface import Command
 from mobitasc.io.egm.process import EgmRobotProcess, RobotProcessError
+from tests.io.egm import intruder
 from tests.io.egm.fakes import KinematicArm
 
 pytestmark = pytest.mark.episode  # a robot process behind the link, in real time
@@ -25,9 +28,17 @@ def make_nothing():
 
 def test_a_session_and_the_robot_sides_result():
     robot = EgmRobotProcess(make_counting_arm, start_timeout=20.0, feedback_timeout=1.0)
+    # A forged feedback queued before the robot's first: unpinned, it would pair the link with
+    # its sender; pinned to the robot's ports, it is refused.
+    spoofer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    spoofer.sendto(intruder.spoofed_datagrams(1, 0.0)["link_egm"], robot.link.egm_address)
+    spoofer.close()
     try:
         feedback = robot.start()
+        assert not np.allclose(feedback.q, intruder.FAKE_Q)
         assert robot.robot_egm_address[0] == "127.0.0.1" and robot.robot_egm_address[1] > 0
+        assert robot.link.robot_address == robot.robot_egm_address
+        assert robot.link.robot_side_address == robot.robot_side_address
         for _ in range(50):
             feedback = robot.exchange(Command(qdot=np.full(7, 0.1)))
     finally:
@@ -37,6 +48,7 @@ def test_a_session_and_the_robot_sides_result():
     assert ending.server_stats["ended_by"] == "stop_event"
     assert ending.result["stopped"] and ending.result["applied"] >= 50
     assert ending.link_stats.egm_accepted >= 51
+    assert ending.link_stats.egm_foreign == 1
     assert robot.finish() is ending  # idempotent
 
 
