@@ -255,17 +255,18 @@ class EgmRobotInterface(RobotInterface):
                     reason = "seqno_jump"
             if reason:
                 setattr(self.stats, f"egm_{reason}", getattr(self.stats, f"egm_{reason}") + 1)
-                if reason != "stale":  # stale ones are ordinary reordering on a busy host
-                    self._rejects.note(f"EgmRobot {reason}", addr)
-                return False
-            if self._latest is not None and self._latest.seqno != self._delivered_seqno:
-                self.stats.egm_superseded += 1
-            self._robot.pair(addr)
-            self._latest = sample
-            self._latest_at = time.perf_counter()
-            self.stats.egm_accepted += 1
-            self._fresh.notify_all()
-            return True
+            else:
+                if self._latest is not None and self._latest.seqno != self._delivered_seqno:
+                    self.stats.egm_superseded += 1
+                self._robot.pair(addr)
+                self._latest = sample
+                self._latest_at = time.perf_counter()
+                self.stats.egm_accepted += 1
+                self._fresh.notify_all()
+                return True
+        if reason != "stale":  # stale ones are ordinary reordering on a busy host
+            self._rejects.note(f"EgmRobot {reason}", addr)  # outside the lock: it may write a log line
+        return False
 
     def handle_side_datagram(self, data: bytes, addr: tuple[str, int]) -> bool:
         """Take one side-channel datagram; True if it was a valid feedback record from the robot.
