@@ -6,14 +6,12 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
-import ctypes
 import importlib
 import json
 import math
 import multiprocessing
 import os
 import pathlib
-import signal
 import time
 import traceback
 import typing
@@ -24,6 +22,7 @@ from mobitasc.experiments.scenario import (
     Scenario,
     ScenarioError,
 )
+from mobitasc.processes import die_with_parent
 
 Episode = typing.Callable[..., dict]  # episode(scenario) -> metrics; with logs, episode(scenario, out=DIR)
 
@@ -167,25 +166,6 @@ def failure(index: int, seed: int, outcome: str, error: str, wall_s: float | Non
 
 
 # ----------------------------------------------------------------------------- dying with the parent
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
-def die_with_parent(parent: int) -> None:
-    """Pool initializer: have the kernel SIGKILL this worker when its parent process dies.
-
-    Without it a SIGKILLed campaign leaves its workers running their episodes to the end (and
-    multiprocessing's resource tracker with them, which exits only when every worker holding its
-    pipe is gone). The signal is tied to the thread that spawned the worker, the campaign's main
-    thread. A parent that died before the prctl took effect is caught by the check after it."""
-    prctl = getattr(ctypes.CDLL(None, use_errno=True), "prctl", None)
-    if prctl is None:  # not Linux: no such signal, the workers outlive a killed campaign
-        return
-    if prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
-    if os.getppid() != parent:
-        os.kill(os.getpid(), signal.SIGKILL)
-
-
 # ----------------------------------------------------------------------------- backends
 Task = tuple[int, Scenario]
 

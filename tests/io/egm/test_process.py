@@ -1,6 +1,11 @@
 """EgmRobotProcess: a robot in a spawned process behind EGM, its result at the end, its failures."""
 
+import os
+import signal
 import socket
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -64,3 +69,61 @@ def test_a_robot_that_cannot_be_built_fails_the_start_with_its_error():
 def test_bad_timeouts_are_named():
     with pytest.raises(ValueError, match="EgmRobotProcess.result_timeout = 0 must be a positive number"):
         EgmRobotProcess(make_counting_arm, result_timeout=0)
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid``, from /proc."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_the_robot_process_dies_with_a_killed_run(tmp_path):
+    run = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "mobitasc.cli",
+            "run",
+            "--link",
+            "egm",
+            "--set",
+            "cans.count=1",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        robots = []
+        while not robots and time.monotonic() < deadline:
+            robots = _children(run.pid)
+            time.sleep(0.2)
+        assert robots, "the run spawned no robot process"
+        time.sleep(2.0)  # the session under way
+        run.send_signal(signal.SIGKILL)
+        run.wait(timeout=10)
+        deadline = time.monotonic() + 5
+        while any(_alive(pid) for pid in robots) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(pid) for pid in robots)
+    finally:
+        if run.poll() is None:
+            run.kill()

@@ -27,6 +27,7 @@ import dataclasses
 import logging
 import math
 import multiprocessing
+import os
 import time
 import traceback
 from collections.abc import Callable
@@ -37,6 +38,7 @@ from mobitasc.interface import Command, Feedback, RobotInterface
 from mobitasc.io.egm.link import EgmRobotInterface
 from mobitasc.io.egm.link_config import EgmLinkConfig, EgmLinkStats
 from mobitasc.io.egm.server import EgmRobotServer
+from mobitasc.processes import die_with_parent
 
 if TYPE_CHECKING:
     from mobitasc.io.egm.faults import LinkFaultInjector
@@ -121,6 +123,7 @@ class EgmRobotProcess(RobotInterface):
         self.process = ctx.Process(
             target=_robot_side,
             args=(
+                os.getpid(),
                 robot_factory,
                 child,
                 self.link.egm_address,
@@ -131,7 +134,7 @@ class EgmRobotProcess(RobotInterface):
                 faults,
             ),
             name="mobitasc-egm-robot",
-            daemon=True,  # never outlives the controller
+            daemon=True,  # never outlives the controller: stopped at its exit, killed with it (die_with_parent)
         )
         try:
             self.process.start()
@@ -212,9 +215,10 @@ class EgmRobotProcess(RobotInterface):
 
 
 def _robot_side(
-    factory, conn, controller_egm, controller_side, stop, comm_timeout: float, go_timeout: float, faults
+    parent, factory, conn, controller_egm, controller_side, stop, comm_timeout: float, go_timeout: float, faults
 ) -> None:
     """The spawned process: build the robot, serve one EGM session, send back how it went."""
+    die_with_parent(parent)
     robot = None
     try:
         robot = factory()
