@@ -42,10 +42,10 @@ def reference(episode, scenario, episodes):
 
 def comparable(records):
     """Records as stored in JSON, by index, without the wall times (which differ run to run) and the
-    MCAP message counts (only a run that writes its directory has a log)."""
+    bag's message counts (only a run that writes its directory has a log)."""
     records = json.loads(json.dumps(records))
     return sorted(
-        ({k: v for k, v in r.items() if k not in ("wall_s", "mcap_messages")} for r in records),
+        ({k: v for k, v in r.items() if k not in ("wall_s", "mcap_messages", "mcap_non_finite")} for r in records),
         key=lambda r: r["index"],
     )
 
