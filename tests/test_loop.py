@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from mobitasc.estimation.tracker import EstimatorTracker
-from mobitasc.experiments.episode import TruthRecorder, knowledge_of
+from mobitasc.experiments.episode import knowledge_of
 from mobitasc.experiments.scenario import load_scenario
+from mobitasc.experiments.sim_truth import TruthRecorder
 from mobitasc.interface import Feedback
 from mobitasc.loop import Decision, Status, cycle, run
 from mobitasc.strategy.pick_place import JOINT_MOVES, PAPER_STATE, Phase, PickAndPlace

@@ -14,7 +14,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from mobitasc import cli
-from mobitasc.experiments import episode
+from mobitasc.experiments import episode, run_table
 from mobitasc.experiments.episode import BAG, run_episode
 from mobitasc.experiments.scenario import load_scenario
 from mobitasc.io.egm.process import EgmRobotProcess
@@ -158,14 +158,14 @@ def test_the_egm_link_needs_a_period_of_whole_4_ms(capsys):
     assert "sim.control_period = 0.006 s: the EGM link needs a whole multiple of 0.004 s" in capsys.readouterr().err
 
 
-def test_the_control_row_kernel_writes_the_columns_as_numpy_does():
+def test_the_control_row_kernel_writes_the_columns_as_its_numpy_definition():
     rng = np.random.default_rng(3)
     force, yd_dot, chi_u_dot = rng.standard_normal(3), rng.standard_normal(6), rng.standard_normal(3)
-    expected = np.empty(len(episode.CONTROL_COLUMNS))
-    expected[:4] = 1.25, 4, 7, 2
-    expected[4:7], expected[7:10], expected[10:12] = force, yd_dot[:3], chi_u_dot[:2]
-    row = np.full(len(episode.CONTROL_COLUMNS), np.nan)
-    episode._control_row(row, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot)
+    expected = np.full(len(run_table.CONTROL_COLUMNS), np.nan)
+    run_table.control_row(expected, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot)
+    assert expected[:4].tolist() == [1.25, 4, 7, 2] and np.array_equal(expected[7:10], yd_dot[:3])
+    row = np.full(len(run_table.CONTROL_COLUMNS), np.nan)
+    run_table.control_row_kernel(row, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot)
     assert np.array_equal(row, expected)
 
 
@@ -232,7 +232,7 @@ def test_killed_run_leaves_a_bag_and_a_log_the_readers_open(tmp_path):
     by_mcap, by_rosbags = _read_back(tmp_path)
     assert by_mcap == by_rosbags and by_mcap["/joint_states"] >= 400  # a closed file: 2 s of 4 ms cycles
     log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
-    assert log.dtype.names == episode.LOG_COLUMNS
+    assert log.dtype.names == run_table.LOG_COLUMNS
     assert len(log) >= by_mcap["/joint_states"]  # a row per cycle as it went, truth joined
     assert np.all(np.diff(log["t"]) > 0) and not np.isnan(log["true_fz"]).any()
 

@@ -28,14 +28,14 @@ import sys
 import time
 import typing
 
-import numpy as np
 import tyro
-from numba import njit
 
 from mobitasc.estimation.tracker import EstimatorTracker
 from mobitasc.experiments.metrics import force_metrics, judge_cans
+from mobitasc.experiments.run_table import LOG_COLUMNS, ControlLog, log_table
 from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
-from mobitasc.interface import Command, Feedback, RobotInterface
+from mobitasc.experiments.sim_truth import TruthRecorder
+from mobitasc.interface import Feedback
 from mobitasc.io.egm.faults import LinkFaultInjector
 from mobitasc.io.egm.process import EgmRobotProcess
 from mobitasc.io.logs.bag import McapLogWriter
@@ -44,55 +44,11 @@ from mobitasc.io.logs.run_log import RunLog
 from mobitasc.io.logs.split_bag import is_bag_file
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
-from mobitasc.sim import SimRobot
-from mobitasc.sim.world import Truth
 from mobitasc.strategy.knowledge import WorldKnowledge
-from mobitasc.strategy.pick_place import CanRecord, Phase, PickAndPlace
+from mobitasc.strategy.pick_place import CanRecord, PickAndPlace
 
 log = logging.getLogger(__name__)
 
-LOG_COLUMNS = (
-    "t",
-    "paper_state",
-    "phase",
-    "can",
-    "fx",
-    "fy",
-    "fz",
-    "true_fx",
-    "true_fy",
-    "true_fz",
-    "yd_x",
-    "yd_y",
-    "yd_z",
-    "base_x",
-    "base_y",
-    "base_yaw",
-    "base_vx",
-    "base_vy",
-    "est_vx",
-    "est_vy",
-    "tcp_x",
-    "tcp_y",
-    "tcp_z",
-)
-# What the controller decided each cycle, and what the simulator's truth was then (LOG_COLUMNS
-# holds both, joined by the control cycle).
-CONTROL_COLUMNS = ("t", "paper_state", "phase", "can", "fx", "fy", "fz", "yd_x", "yd_y", "yd_z", "est_vx", "est_vy")
-TRUTH_COLUMNS = (
-    "t",
-    "true_fx",
-    "true_fy",
-    "true_fz",
-    "base_x",
-    "base_y",
-    "base_yaw",
-    "base_vx",
-    "base_vy",
-    "tcp_x",
-    "tcp_y",
-    "tcp_z",
-)
 LINKS = ("inproc", "egm")
 ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its end
 BAG = "rosbag"  # the MCAP log's directory in the output directory
@@ -105,19 +61,6 @@ FEEDBACK_WATCHDOG_CYCLES = 3.25
 # s simulated after the last state, before the cans are judged: the last can was released and
 # the cup retracted from it (lift_time) before that state began.
 SETTLE_TIME = 0.5
-_PHASE_INDEX = {phase: i for i, phase in enumerate(Phase)}  # the log's phase column
-_CONTROL_AT = [LOG_COLUMNS.index(c) for c in CONTROL_COLUMNS]  # where each source's columns go in a log row
-_TRUTH_AT = [LOG_COLUMNS.index(c) for c in TRUTH_COLUMNS[1:]]
-
-
-@njit(cache=True)
-def _control_row(row, t, paper_state, phase, can, contact_force, yd_dot, chi_u_dot):
-    """One CONTROL_COLUMNS row in one call (as numpy slice assignments it cost ~2 us a cycle)."""
-    row[0], row[1], row[2], row[3] = t, paper_state, phase, can
-    for i in range(3):
-        row[4 + i] = contact_force[i]
-        row[7 + i] = yd_dot[i]
-    row[10], row[11] = chi_u_dot[0], chi_u_dot[1]
 
 
 def knowledge_of(scene) -> WorldKnowledge:
@@ -149,147 +92,6 @@ def check_link(scenario: Scenario, link: str) -> None:
         raise ScenarioError(
             f"sim.control_period = {period} s: the EGM link needs a whole multiple of {EGM_PERIOD} s (\\SampleRate)"
         )
-
-
-def sim_metrics(world, scenario: Scenario) -> dict:
-    """Metrics only the simulator's truth gives, taken on the robot's side as the episode ends."""
-    return {
-        **world.safety.metrics(world, scenario.strategy.safety_force),  # truth: max force, joint limits, cans lost
-        "start_offset": world.start_offset.tolist(),  # the base's drawn start (x m, y m, yaw rad) from the nominal one
-    }
-
-
-@dataclasses.dataclass
-class SimTruth:
-    """What the simulator knows about an episode, for its log and metrics (picklable)."""
-
-    rows: np.ndarray  # (n, len(TRUTH_COLUMNS)): one row per control period
-    final: Truth  # as the episode ended, before the robot was brought to rest
-    sim_time_s: float
-    camera_delay_s: float
-    metrics: dict  # sim_metrics()
-
-
-class TruthRecorder(RobotInterface):
-    """The simulated robot, keeping its truth each control period; the same in either process."""
-
-    def __init__(self, scenario: Scenario):
-        self.scenario = scenario
-        self.robot = SimRobot(scenario.sim, seed=scenario.seed)
-        self.world = self.robot.world
-        self.control_period = self.robot.control_period
-        self._rows = np.empty((round(scenario.time_limit / self.control_period) + 2, len(TRUTH_COLUMNS)))
-        self._count = 0
-        self._result: SimTruth | None = None
-
-    @property
-    def contact_time(self) -> float | None:
-        """The first held-can contact with the plate (the link faults' ``contact`` trigger)."""
-        return self.world.injector.contact_time
-
-    def start(self) -> Feedback:
-        self._count = 0
-        self._result = None
-        return self.robot.start()
-
-    def exchange(self, command: Command) -> Feedback:
-        feedback = self.robot.exchange(command)
-        if self._count == len(self._rows):  # past the time limit (settling): room for as much again
-            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
-        self.world.log_sample(self._rows[self._count])
-        self._count += 1
-        return feedback
-
-    def latest(self) -> np.ndarray | None:
-        """The truth row of the latest control period (TRUTH_COLUMNS), None before the first."""
-        return self._rows[self._count - 1] if self._count else None
-
-    def stop(self) -> None:
-        self.result()  # the truth as the episode ended, not after the halt
-        self.robot.stop()
-
-    def result(self) -> SimTruth:
-        if self._result is None:
-            world = self.world
-            self._result = SimTruth(
-                rows=self._rows[: self._count].copy(),
-                final=world.truth(),
-                sim_time_s=float(world.time),
-                camera_delay_s=float(world.camera.delay),
-                metrics=sim_metrics(world, self.scenario),
-            )
-        return self._result
-
-
-class ControlLog:
-    """The loop's records as CONTROL_COLUMNS rows (stamped with the end of the cycle, as the truth
-    is), and the run's bag when it has one: a :class:`~mobitasc.loop.CycleLog`.
-
-    With a ``csv`` log, each cycle is also written there as it ends (LOG_COLUMNS), with the truth
-    of the same control period when ``truth`` (a :meth:`TruthRecorder.latest`) has it at hand: in
-    this process; over the EGM link the truth comes back when the session ends, and the table the
-    run writes at its end fills it in."""
-
-    def __init__(self, capacity: int, bag: RunLog | None, period: float):
-        self.rows = np.empty((capacity, len(CONTROL_COLUMNS)))  # one per cycle, written in place
-        self.count = 0
-        self.bag = bag
-        self.period = period
-        self.csv: CsvRowLog | None = None
-        self.truth: typing.Callable[[], np.ndarray | None] | None = None
-        self._row = np.full(len(LOG_COLUMNS), np.nan)  # the csv row, rebuilt each cycle
-        self._phase, self._phase_index = None, 0
-        self.time = 0.0  # s, of the latest feedback (where a lost link left the controller)
-
-    def feedback(self, feedback: Feedback) -> None:
-        self.time = feedback.time
-        if self.bag is not None:
-            self.bag.feedback(feedback)
-
-    def cycle(self, record: CycleRecord, feedback: Feedback) -> None:
-        if self.bag is not None:
-            self.bag.cycle(record, feedback)
-        if self.count == len(self.rows):  # past the time limit (settling): room for as much again
-            self.rows = np.concatenate([self.rows, np.empty_like(self.rows)])
-        if record.phase is not self._phase:  # looked up once per state (an Enum hashes in Python)
-            self._phase, self._phase_index = record.phase, _PHASE_INDEX[record.phase]
-        _control_row(
-            self.rows[self.count],
-            feedback.time,
-            record.paper_state,
-            self._phase_index,
-            record.can,
-            record.contact_force,
-            record.yd_dot,
-            record.chi_u_dot,
-        )
-        if self.csv is not None:
-            self._write_row(self.rows[self.count])
-        self.count += 1
-
-    def _write_row(self, control: np.ndarray) -> None:
-        row = self._row
-        row[_CONTROL_AT] = control
-        truth = None if self.truth is None else self.truth()
-        if truth is not None and round(truth[0] / self.period) == round(control[0] / self.period):
-            row[_TRUTH_AT] = truth[1:]
-        else:
-            row[_TRUTH_AT] = np.nan
-        self.csv.write(row)
-
-
-def _log_table(rows: np.ndarray, truth: SimTruth | None, period: float) -> np.ndarray:
-    """LOG_COLUMNS rows: the controller's rows (CONTROL_COLUMNS) joined with the truth of the same control cycle (NaN where none)."""
-    table = np.full((len(rows), len(LOG_COLUMNS)), np.nan)
-    table[:, [LOG_COLUMNS.index(c) for c in CONTROL_COLUMNS]] = rows
-    if truth is not None and len(truth.rows) and len(rows):
-        truth_cycles = np.rint(truth.rows[:, 0] / period).astype(np.int64)
-        cycles = np.rint(rows[:, 0] / period).astype(np.int64)
-        at = np.minimum(np.searchsorted(truth_cycles, cycles), len(truth_cycles) - 1)
-        found = np.flatnonzero(truth_cycles[at] == cycles)
-        columns = [LOG_COLUMNS.index(c) for c in TRUTH_COLUMNS[1:]]
-        table[np.ix_(found, columns)] = truth.rows[at[found], 1:]
-    return table
 
 
 def _unjudged(records: list[CanRecord]) -> list[dict]:
@@ -406,7 +208,7 @@ def run_episode(
             key: server.get(key) for key in ("lost_to_controller", "lost_to_robot", "side_lost")
         }
         extra["watchdog_fires"] = ending.link_stats.watchdog_fires
-    table = _log_table(control_log.rows[: control_log.count], truth, period)
+    table = log_table(control_log.rows[: control_log.count], truth, period)
     if truth is None:
         cans = _unjudged(machine.cans)
     else:
