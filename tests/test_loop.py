@@ -9,7 +9,7 @@ from mobitasc.experiments.scenario import load_scenario
 from mobitasc.experiments.sim_truth import TruthRecorder
 from mobitasc.interface import Feedback
 from mobitasc.loop import Decision, Status, cycle, run
-from mobitasc.strategy.pick_place import JOINT_MOVES, PAPER_STATE, Phase, PickAndPlace
+from mobitasc.skill import Skill, load_skill
 from mobitasc.task import CycleResult
 
 
@@ -97,23 +97,23 @@ class _Recording:
 
     def feedback(self, feedback):
         self.decided_on.append(feedback)
-        self.decided_phase = self.machine.phase
+        self.decided_state = self.machine.state
         self.deciding = (self.machine.active, self.machine.last)  # the task this cycle runs, the last one's result
 
     def cycle(self, record, feedback):
         machine, tracker = self.machine, self.tracker
         assert record.time == self.decided_on[-1].time and feedback.time > record.time
-        assert record.phase is machine.phase and record.paper_state == PAPER_STATE[machine.phase]
-        assert record.can == machine.current.index and record.finished == machine.finished
+        assert record.phase == machine.state.name and record.paper_state == machine.state.number
+        assert record.can == machine.item.index and record.finished == machine.finished
         np.testing.assert_array_equal(record.contact_force, machine.contact_force)
         np.testing.assert_array_equal(record.chi_u, tracker.chi_u)
         np.testing.assert_array_equal(record.chi_u_dot, tracker.chi_u_dot)
         assert (record.estimate_state is tracker.state) if tracker.refreshed else record.estimate_state is None
         active, previous = self.deciding
         solved = machine.last is not previous  # a joint-space move solves no task
-        assert solved == (self.decided_phase not in JOINT_MOVES)
+        assert solved == (self.decided_state.joint_move is None)
         np.testing.assert_array_equal(
-            record.yd_dot, machine.last.yd_dot if solved and active is machine.place else np.zeros(6)
+            record.yd_dot, machine.last.yd_dot if solved and active is machine.live["place"] else np.zeros(6)
         )
         self.records.append(record)
 
@@ -122,7 +122,9 @@ def test_the_record_is_what_the_strategy_did(monkeypatch):
     scenario = load_scenario(overrides=["cans.count=1", "time_limit=40"])
     robot = TruthRecorder(scenario)
     dt = scenario.sim.control_period
-    machine = PickAndPlace(scenario.strategy, knowledge_of(scenario.sim.scene), robot.world.robot, dt)
+    machine = Skill(
+        load_skill(scenario.skill), robot.world.robot, scenario.strategy, knowledge_of(scenario.sim.scene), dt
+    )
     tracker = EstimatorTracker(scenario.estimator, scenario.estimator_method, dt, scenario.strategy.pose_smoothing)
     commands = []
     exchange = robot.exchange
@@ -133,14 +135,14 @@ def test_the_record_is_what_the_strategy_did(monkeypatch):
 
     monkeypatch.setattr(robot, "exchange", sent)
     log = _Recording(machine, tracker)
-    last = run(robot, tracker, machine, lambda record, feedback: record.phase is Phase.CONTACT_Z, log)
+    last = run(robot, tracker, machine, lambda record, feedback: record.phase == "contact_z", log)
     phases = {r.phase for r in log.records}
-    assert {Phase.PICK_LIFT, Phase.TRANSPORT, Phase.APPROACH, Phase.CONTACT_Z} <= phases
+    assert {"pick_lift", "transport", "approach", "contact_z"} <= phases
     assert last.time == pytest.approx(log.records[-1].time + dt) and len(commands) == len(log.records)
     assert any(r.estimate_state is not None for r in log.records)
     # What went to the robot: the strategy's gripper, the solved task's qdot where a task ran.
     for command, record in zip(commands, log.records):
         assert command.gripper_on == (
-            record.phase in (Phase.PICK_DESCEND, Phase.PICK_LIFT, Phase.TRANSPORT, Phase.APPROACH, Phase.CONTACT_Z)
+            record.phase in ("pick_descend", "pick_lift", "transport", "approach", "contact_z")
         )
     np.testing.assert_array_equal(commands[-1].qdot, machine.last.qdot)

@@ -37,6 +37,10 @@ class ScenarioError(MobitascError, ValueError):
     """A scenario setting that does not exist or is out of range; the message names the key."""
 
 
+class SkillError(MobitascError, ValueError):
+    """A skill file or specification that cannot run; the message names the file, line and field."""
+
+
 class LogFormatError(MobitascError, ValueError):
     """A log or bag that cannot be read; the message names the file and line."""
 

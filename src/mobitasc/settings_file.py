@@ -58,9 +58,11 @@ def yaml_problem(error: yaml.YAMLError) -> str:
     return f"line {mark.line + 1}, column {mark.column + 1}: {problem}{f' ({context})' if context else ''}"
 
 
-def read_settings(path: pathlib.Path, what: str, error: type[Exception]) -> typing.Any:
+def read_settings(
+    path: pathlib.Path, what: str, error: type[Exception], loader: type[yaml.SafeLoader] = StrictLoader
+) -> typing.Any:
     """The YAML document of a settings file; ``error`` naming ``what`` and the file for anything that is
-    not a readable, regular, UTF-8 file holding one valid YAML document."""
+    not a readable, regular, UTF-8 file holding one valid YAML document. ``loader``: a StrictLoader."""
     where = f"{what} {str(path)!r}"
     try:
         info = path.stat()
@@ -81,6 +83,6 @@ def read_settings(path: pathlib.Path, what: str, error: type[Exception]) -> typi
             f"{where}: not UTF-8 text: byte 0x{data[decode_error.start]:02x} at byte offset {decode_error.start} (line {line})"
         ) from None
     try:
-        return yaml.load(text, Loader=StrictLoader)
+        return yaml.load(text, Loader=loader)
     except yaml.YAMLError as yaml_error:
         raise error(f"{where}: not valid YAML: {yaml_problem(yaml_error)}") from None

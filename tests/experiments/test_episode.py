@@ -76,7 +76,7 @@ def test_the_odometry_carries_the_estimate_and_its_covariance(tmp_path):
 
 @pytest.mark.episode
 def test_a_crashed_run_leaves_a_readable_log(tmp_path, monkeypatch):
-    decide = episode.PickAndPlace.decide
+    decide = episode.Skill.decide
     calls = []
 
     def failing(self, feedback, base):
@@ -85,7 +85,7 @@ def test_a_crashed_run_leaves_a_readable_log(tmp_path, monkeypatch):
             raise RuntimeError("strategy fault")
         return decide(self, feedback, base)
 
-    monkeypatch.setattr(episode.PickAndPlace, "decide", failing)
+    monkeypatch.setattr(episode.Skill, "decide", failing)
     metrics = run_episode(load_scenario(overrides=SHORT), tmp_path)
     assert metrics["outcome"] == "crash: RuntimeError: strategy fault" and metrics["aborted"]
     by_mcap, by_rosbags = _read_back(tmp_path)

@@ -1,7 +1,7 @@
 """One pick-and-place episode: the strategy against a robot, its log, metrics and figures; the command.
 
 The loop is the same for every robot: :func:`mobitasc.loop.run` (feedback -> estimator tracker ->
-:class:`~mobitasc.strategy.pick_place.PickAndPlace` -> task controller -> command), its records
+:class:`~mobitasc.skill.Skill`, the scenario's skill file -> task controller -> command), its records
 logged here. In the simulated world the truth (true forces, the base's true pose, the cans) is read
 only for the log and the metrics, never by the strategy: :class:`TruthRecorder` wraps the simulated
 robot and keeps it. The robot runs in this process (``link="inproc"``, as fast as it computes) or,
@@ -44,8 +44,9 @@ from mobitasc.io.logs.run_log import RunLog
 from mobitasc.io.logs.split_bag import is_bag_file
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
+from mobitasc.skill import Skill, SkillError, load_skill
+from mobitasc.skill.context import ItemRecord
 from mobitasc.strategy.knowledge import WorldKnowledge
-from mobitasc.strategy.pick_place import CanRecord, PickAndPlace
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +95,7 @@ def check_link(scenario: Scenario, link: str) -> None:
         )
 
 
-def _unjudged(records: list[CanRecord]) -> list[dict]:
+def _unjudged(records: list[ItemRecord]) -> list[dict]:
     """The cans as the controller knows them, when the simulator's truth never came back."""
     return [{"can": record.index, "placed": None, "failure": record.failure} for record in records]
 
@@ -147,7 +148,9 @@ def run_episode(
         robot = TruthRecorder(scenario)
         description = robot.world.robot
     try:
-        machine = PickAndPlace(scenario.strategy, knowledge_of(scenario.sim.scene), description, period)
+        machine = Skill(
+            load_skill(scenario.skill), description, scenario.strategy, knowledge_of(scenario.sim.scene), period
+        )
         tracker = EstimatorTracker(
             scenario.estimator, scenario.estimator_method, period, scenario.strategy.pose_smoothing
         )
@@ -155,7 +158,7 @@ def run_episode(
         if link == "egm":
             robot.finish()
         raise
-    control_log = ControlLog(round(scenario.time_limit / period) + 2, None, period)
+    control_log = ControlLog(round(scenario.time_limit / period) + 2, None, period, machine.state_names)
     outcome, finished_at, bag = "time limit", None, None
 
     def until(record: CycleRecord, feedback: Feedback) -> bool:
@@ -209,20 +212,22 @@ def run_episode(
         }
         extra["watchdog_fires"] = ending.link_stats.watchdog_fires
     table = log_table(control_log.rows[: control_log.count], truth, period)
+    expect = machine.expectations()
     if truth is None:
-        cans = _unjudged(machine.cans)
+        cans = _unjudged(machine.items)
     else:
-        cans = judge_cans(truth.final, machine.cans, description.plate_inner_size())
+        cans = judge_cans(truth.final, machine.items, description.plate_inner_size(), expect["placed"])
         for can in cans:
-            can.update(force_metrics(table, LOG_COLUMNS, can["can"], scenario.strategy.force_reference_z))
-            record = next(r for r in machine.cans if r.index == can["can"])
+            can.update(force_metrics(table, LOG_COLUMNS, can["can"], expect["force"]))
+            record = next(r for r in machine.items if r.index == can["can"])
             can["duration_s"] = None if record.release_time is None else record.release_time - record.start_time
     metrics = {
         "seed": scenario.seed,
         "link": link,
         "outcome": outcome,
         "aborted": outcome.startswith(ABORTED),
-        "cans_total": scenario.sim.scene.cans.count,
+        "skill": machine.spec.name,
+        "cans_total": len(machine.places),
         "cans_placed": None if truth is None else sum(c["placed"] for c in cans),
         "cans": cans,
         "sim_time_s": truth.sim_time_s if truth is not None else control_log.time,
@@ -268,6 +273,8 @@ class RunArguments:
     force: bool = False
     """Write into a directory that is not empty: a run's files there (scenario.yaml, metrics.json, log.csv,
     the figures, rosbag/) are replaced, anything else is kept."""
+    skill: str | None = None
+    """Skill to run: a shipped skill's name or a skill file (the scenario key skill); default pick_and_place."""
     link: typing.Literal["inproc", "egm"] | None = None
     """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP);
     default egm when a link fault (faults.egm_*) is enabled, else inproc."""
@@ -300,10 +307,12 @@ def print_summary(metrics: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     arguments = tyro.cli(RunArguments, args=argv, prog="mobitasc run")
     try:
-        scenario = load_scenario(arguments.scenario, arguments.set, seed=arguments.seed)
+        overrides = arguments.set + (() if arguments.skill is None else (f"skill={arguments.skill}",))
+        scenario = load_scenario(arguments.scenario, overrides, seed=arguments.seed)
         link = default_link(scenario) if arguments.link is None else arguments.link
         check_link(scenario, link)
-    except ScenarioError as error:
+        load_skill(scenario.skill)
+    except (ScenarioError, SkillError) as error:
         print(f"mobitasc run: {error}", file=sys.stderr)
         return 2
     if arguments.print_config:

@@ -17,7 +17,6 @@ from mobitasc.io.logs.output_dir import CsvRowLog
 from mobitasc.io.logs.run_log import RunLog
 from mobitasc.jit import choose, compiled
 from mobitasc.loop import CycleRecord
-from mobitasc.strategy.pick_place import Phase
 
 if typing.TYPE_CHECKING:
     from mobitasc.experiments.sim_truth import SimTruth
@@ -64,7 +63,6 @@ TRUTH_COLUMNS = (
     "tcp_y",
     "tcp_z",
 )
-_PHASE_INDEX = {phase: i for i, phase in enumerate(Phase)}  # the log's phase column
 _CONTROL_AT = [LOG_COLUMNS.index(c) for c in CONTROL_COLUMNS]  # where each source's columns go in a log row
 _TRUTH_AT = [LOG_COLUMNS.index(c) for c in TRUTH_COLUMNS[1:]]
 
@@ -99,7 +97,7 @@ class ControlLog:
     this process; over the EGM link the truth comes back when the session ends, and the table the
     run writes at its end fills it in."""
 
-    def __init__(self, capacity: int, bag: RunLog | None, period: float):
+    def __init__(self, capacity: int, bag: RunLog | None, period: float, states: tuple[str, ...]):
         self.rows = np.empty((capacity, len(CONTROL_COLUMNS)))  # one per cycle, written in place
         self.count = 0
         self.bag = bag
@@ -107,6 +105,7 @@ class ControlLog:
         self.csv: CsvRowLog | None = None
         self.truth: typing.Callable[[], np.ndarray | None] | None = None
         self._row = np.full(len(LOG_COLUMNS), np.nan)  # the csv row, rebuilt each cycle
+        self.states = states  # the log's phase column: the state's index in this order (the skill file's)
         self._phase, self._phase_index = None, 0
         self.time = 0.0  # s, of the latest feedback (where a lost link left the controller)
 
@@ -120,8 +119,8 @@ class ControlLog:
             self.bag.cycle(record, feedback)
         if self.count == len(self.rows):  # past the time limit (settling): room for as much again
             self.rows = np.concatenate([self.rows, np.empty_like(self.rows)])
-        if record.phase is not self._phase:  # looked up once per state (an Enum hashes in Python)
-            self._phase, self._phase_index = record.phase, _PHASE_INDEX[record.phase]
+        if record.phase is not self._phase:  # looked up once per state
+            self._phase, self._phase_index = record.phase, self.states.index(record.phase)
         _control_row(
             self.rows[self.count],
             feedback.time,

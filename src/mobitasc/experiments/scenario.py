@@ -42,6 +42,9 @@ class Scenario:
     sim: SimConfig = described(default_factory=SimConfig, doc="the simulated world")
     estimator: EstimatorConfig = described(default_factory=EstimatorConfig, doc="the base-pose estimator")
     strategy: StrategyConfig = described(default_factory=StrategyConfig, doc="the pick-and-place strategy")
+    skill: str = described(
+        "pick_and_place", "the skill the robot runs: a shipped skill's name, or the path of a skill file (YAML)"
+    )
 
     def __post_init__(self):
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):

@@ -1,4 +1,4 @@
-"""The pick-and-place strategy end to end in the simulated world (short episodes)."""
+"""The shipped pick-and-place skill end to end in the simulated world (short episodes)."""
 
 import json
 
@@ -11,9 +11,9 @@ from mobitasc.experiments.episode import knowledge_of, run_episode
 from mobitasc.experiments.scenario import load_scenario
 from mobitasc.loop import cycle
 from mobitasc.sim import SimRobot
-from mobitasc.strategy.joint_goals import JointGoals
+from mobitasc.skill import Skill, load_skill
+from mobitasc.skill.context import unwrapped
 from mobitasc.strategy.moves import MinJerk
-from mobitasc.strategy.pick_place import MIN_APPROACH_TIME, Phase, PickAndPlace
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
 PAPER_ORDER = [
@@ -37,7 +37,9 @@ class Started:
     def __init__(self, scenario):
         self.robot = robot = SimRobot(scenario.sim, seed=scenario.seed)
         self.dt = dt = scenario.sim.control_period
-        self.machine = PickAndPlace(scenario.strategy, knowledge_of(scenario.sim.scene), robot.world.robot, dt)
+        self.machine = Skill(
+            load_skill(scenario.skill), robot.world.robot, scenario.strategy, knowledge_of(scenario.sim.scene), dt
+        )
         self.tracker = EstimatorTracker(
             scenario.estimator, scenario.estimator_method, dt, scenario.strategy.pose_smoothing
         )
@@ -104,11 +106,13 @@ def test_the_far_can_is_reached_near_the_preferred_posture():
     # The joint-space transport's target: checked with the robot's kinematics, independent of the solver.
     scenario = load_scenario(overrides=ONE_CAN)
     robot = SimRobot(scenario.sim, seed=scenario.seed)
-    goals = JointGoals(robot.world.robot, scenario.strategy, np.asarray(scenario.sim.arm_home))
+    episode = Started(scenario)
+    skill, place = episode.machine, episode.machine.ik["place"]
     chi_u = np.array([0.42 + 0.07, 0.22 - 0.07, 0.05])  # the base off its centre and turned
     goal = np.array([0.055, 0.21, 0.19, 0.0, 0.0, np.pi])
-    q = goals.solve_place(goal, chi_u)
-    y = goals.place_outputs(q, chi_u)
+    start = np.array(scenario.strategy.posture)
+    q = skill.solve(place, unwrapped(goal, skill.outputs(place, start, chi_u), place.spec.outputs), start, chi_u)
+    y = skill.outputs(place, q, chi_u)
     assert np.abs(y[:3] - goal[:3]).max() < 2e-4
     model = robot.world.robot
     lower, upper = model.position_lower[-7:], model.position_upper[-7:]
@@ -121,12 +125,12 @@ def test_a_search_without_contact_ends_in_a_safe_hold_with_the_can():
     robot, machine = episode.robot, episode.machine
     hold_z = None
     while episode.feedback.time < 30 and not (
-        machine.phase == Phase.SAFE_HOLD and episode.feedback.time - machine.phase_start > 1.5
+        machine.state.name == "safe_hold" and episode.feedback.time - machine.state_start > 1.5
     ):
         episode.step()
-        if machine.phase == Phase.SAFE_HOLD and hold_z is None:
+        if machine.state.name == "safe_hold" and hold_z is None:
             hold_z = machine.last.y[2]
-    assert machine.phase == Phase.SAFE_HOLD
+    assert machine.state.name == "safe_hold"
     assert machine.outcome == "no z contact within 0.005 m"
     assert robot.world.truth().held_can == 0  # kept holding
     assert machine.last.y[2] > hold_z + 0.04  # retracted (by retract_height, 5 cm)
@@ -149,16 +153,16 @@ def test_the_pick_measures_how_far_the_can_reaches_below_the_cup_and_the_z_searc
     scenario = load_scenario(overrides=ONE_CAN)
     episode = Started(scenario)
     robot, machine = episode.robot, episode.machine
-    episode.run_until(lambda: machine.phase == Phase.PICK_LIFT)
+    episode.run_until(lambda: machine.state.name == "pick_lift")
     truth = robot.world.truth()
-    k = machine.current.index
+    k = machine.item.index
     bottom = truth.can_positions[k][2] - truth.can_heights[k] / 2  # the can still stands on the stand
-    assert machine.current.reach == pytest.approx(truth.tcp[2, 3] - bottom, abs=5e-4)
-    gap = machine.current.reach - truth.can_heights[k]
+    assert machine.item.reach == pytest.approx(truth.tcp[2, 3] - bottom, abs=5e-4)
+    gap = machine.item.reach - truth.can_heights[k]
     assert -5e-4 < gap < scenario.sim.gripper.capture_distance + 5e-4
     # The z search starts with the can's bottom search_clearance above the plate: it lasts
     # about that distance at the search speed (plus the force build-up), not the height range.
-    episode.run_until(lambda: machine.phase == Phase.CONTACT_Y)
+    episode.run_until(lambda: machine.state.name == "contact_y")
     (start,) = [t for t, name in machine.transitions if name == "contact_z"]
     s = scenario.strategy
     assert episode.feedback.time - start < (s.search_clearance + 0.005) / s.search_speed_z + 0.3
@@ -170,22 +174,23 @@ def test_the_approach_moves_at_its_speed_and_ends_with_the_can_just_above_the_pl
     episode = Started(scenario)
     robot, machine = episode.robot, episode.machine
     legs = []
-    while episode.feedback.time < 40.0 and machine.phase != Phase.CONTACT_Z:
-        if machine.phase == Phase.APPROACH and (not legs or legs[-1] is not machine.move):
+    while episode.feedback.time < 40.0 and machine.state.name != "contact_z":
+        if machine.state.name == "approach" and (not legs or legs[-1] is not machine.move):
             legs.append(machine.move)
         episode.step()
     # Level to above the search start (the few centimetres the base drove during the transport),
     # then down: each at approach_speed on average, none shorter than MIN_APPROACH_TIME.
     assert len(legs) == 2
+    shortest = machine.spec.states["approach"].move[0].min_time.raw
     for leg in legs:
         distance = np.linalg.norm(leg.goal[:3] - leg.start[:3])
-        assert leg.duration == pytest.approx(max(MIN_APPROACH_TIME, distance / s.approach_speed))
+        assert leg.duration == pytest.approx(max(shortest, distance / s.approach_speed))
     assert legs[0].duration < legs[1].duration
     (start,) = [t for t, name in machine.transitions if name == "approach"]
     assert episode.feedback.time - start < legs[0].duration + legs[1].duration + 0.5
     # Where the z search starts, the held can's bottom is search_clearance above the plate (truth).
     truth = robot.world.truth()
-    k = machine.current.index
+    k = machine.item.index
     corner = truth.plate_corner
     centre = corner[:3, :3].T @ (truth.can_positions[k] - corner[:3, 3])
     assert centre[2] - truth.can_heights[k] / 2 == pytest.approx(s.search_clearance, abs=0.002)
@@ -204,8 +209,8 @@ def test_the_transport_keeps_the_held_can_clear_of_the_stand_and_the_plate():
     clearance = {}
     while episode.feedback.time < 40.0 and not machine.finished:
         episode.step()
-        if machine.phase == Phase.TRANSPORT:
-            k = machine.current.index
+        if machine.state.name == "transport":
+            k = machine.item.index
             others = [cans[1 - k], *plate_geoms]
             # Exact distances between the geoms (truth), searched up to 0.2 m.
             nearest = min(mujoco.mj_geomDistance(model, data, cans[k], g, 0.2, None) for g in others)
@@ -240,16 +245,16 @@ def test_a_move_the_arm_cannot_follow_slows_down():
     episode = Started(scenario)
     machine = episode.machine
     episode.run_until(lambda: episode.feedback.time > 0.5)
-    assert machine.phase == Phase.PICK_APPROACH and machine.move_speed == 1.0
+    assert machine.state.name == "pick_approach" and machine.move_speed == 1.0
     clock = machine.move._clock
-    machine.pick.solver.softened = True  # as if the last solve had to relax the outputs
+    machine.live["pick"].solver.softened = True  # as if the last solve had to relax the outputs
     episode.step()
     assert machine.move_speed == 0.5
     assert machine.move._clock - clock == pytest.approx(0.5 * scenario.sim.control_period)
     for _ in range(10):
-        machine.pick.solver.softened = True
+        machine.live["pick"].solver.softened = True
         episode.step()
     assert machine.move_speed == pytest.approx(0.1)  # never below a tenth: the move still ends
-    assert not machine.pick.solver.softened  # this pose is well inside the arm's reach
+    assert not machine.live["pick"].solver.softened  # this pose is well inside the arm's reach
     episode.step()
     assert machine.move_speed == pytest.approx(0.1 + scenario.sim.control_period / 0.1)  # taking up real time
