@@ -105,7 +105,7 @@ def spec_expressions(spec: SkillSpec):
     def values(thing, where):
         if isinstance(thing, Value):
             if thing.expression is not None:
-                yield thing.expression, where
+                yield thing.expression, thing.where or where
         elif isinstance(thing, Vector):
             for part in [thing.whole] if thing.whole is not None else thing.elements:
                 yield from values(part, where)

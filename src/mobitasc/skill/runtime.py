@@ -188,7 +188,7 @@ class Skill:
         self.transitions.append((t, name))
         log.info("t=%.3f can %d: %s", t, self.item.index, name)
         self.state, self.state_start = state, t
-        self.events = set()
+        self.events = self.view.events = set()
         context = self._context(feedback)
         if state.task is not None:
             self.active_task, self.active = state.task, self.live[state.task]

@@ -20,14 +20,14 @@ class Where:
     line: int
 
     def __str__(self) -> str:
-        return f"{self.file}:{self.line}"
+        return f"{self.file}:{self.line}" if self.line else self.file  # data built in Python has no lines
 
 
 class Value:
     """A setting of a skill: a constant, or an expression evaluated in the context it is used in."""
 
-    def __init__(self, raw: Any, expression: Expression | None):
-        self.raw, self.expression = raw, expression
+    def __init__(self, raw: Any, expression: Expression | None, where: Where | None = None):
+        self.raw, self.expression, self.where = raw, expression, where  # where: the line it was written on
 
     def __call__(self, context) -> Any:
         return self.raw if self.expression is None else self.expression(context)
