@@ -7,6 +7,10 @@ Problems (both solvers hold the TCP at a pose relative to the plate corner f1):
 - 10 DOF: the arm on the base, base joints controlled, the shelf fixed in the world; both
   solvers see the same 10-joint model (pink with a RelativeFrameTask of tcp_l in plate_corner).
 Each cycle's q is integrated from the previous qdot, so every cycle solves a fresh problem.
+``skill_us``: what running the shipped pick_and_place skill adds to a cycle (its decide and conclude:
+the F/T front end, the safety and transition monitors, the move, the state bookkeeping), replayed
+on the recorded inputs of a one-can episode (feedback, the tracker's base state, the solved
+outputs), median per cycle: the task's solve is timed by the other keys.
 Prints the median microseconds per cycle; the last line is one JSON object.
 
     python benchmarks/control_cycle.py [--cycles N]
@@ -25,7 +29,13 @@ import pink
 import pinocchio as pin
 from pink.tasks import FrameTask, RelativeFrameTask
 
+from mobitasc.estimation.tracker import EstimatorTracker
+from mobitasc.experiments.episode import knowledge_of
+from mobitasc.experiments.scenario import load_scenario
+from mobitasc.loop import cycle as control_cycle
 from mobitasc.robots import load_arrangement, load_urdf, part_urdf
+from mobitasc.sim import SimRobot
+from mobitasc.skill import Skill, load_skill
 from mobitasc.task import ImpedanceConstraint, PIConstraint, TaskController
 from mobitasc.task.presets import shelf_corner_task
 
@@ -117,6 +127,49 @@ def pink_10dof(robot):
     return cycle
 
 
+class _BaseState:
+    """The tracker's state as one cycle left it (what the skill reads of it)."""
+
+    def __init__(self, tracker):
+        self.chi_u, self.chi_u_dot = tracker.chi_u.copy(), tracker.chi_u_dot.copy()
+        self.acceleration = np.array(tracker.acceleration, dtype=float)
+        self.pose_sigma, self.started = tracker.pose_sigma, tracker.started
+
+
+def skill_replay() -> float:
+    """Median microseconds of a skill's decide + conclude per cycle, on a recorded one-can episode."""
+    scenario = load_scenario(overrides=["cans.count=1"], seed=5)
+    robot = SimRobot(scenario.sim, seed=scenario.seed)
+    dt = scenario.sim.control_period
+    spec, knowledge = load_skill(scenario.skill), knowledge_of(scenario.sim.scene)
+
+    def new_skill():
+        return Skill(spec, robot.world.robot, scenario.strategy, knowledge, dt)
+
+    skill = new_skill()
+    tracker = EstimatorTracker(scenario.estimator, scenario.estimator_method, dt, scenario.strategy.pose_smoothing)
+    feedback = first = robot.start()
+    skill.start(feedback)
+    recorded, concluded = [], []
+    conclude = skill.conclude
+    skill.conclude = lambda feedback, result: concluded.append(result) or conclude(feedback, result)
+    while not skill.finished and feedback.time < 40.0:
+        command, _ = control_cycle(feedback, tracker, skill, dt)
+        result = concluded.pop()
+        recorded.append((feedback, _BaseState(tracker), None if result is None else result._replace(y=result.y.copy())))
+        feedback = robot.exchange(command)
+    replay = new_skill()
+    replay.start(first)
+    times = []
+    for feedback, base, result in recorded:
+        start = time.perf_counter()
+        replay.decide(feedback, base)
+        replay.conclude(feedback, result)
+        times.append(time.perf_counter() - start)
+    assert replay.transitions == skill.transitions  # the replay went through the same states
+    return statistics.median(times) * 1e6
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=5000, help="cycles per measurement")
@@ -137,6 +190,7 @@ def main() -> int:
         for name, cycle in cases.items():
             results[name].append(timed(cycle, args.cycles // 3))
     figures = {name: round(statistics.median(values), 2) for name, values in results.items()}
+    figures["skill_us"] = round(min(skill_replay() for _ in range(3)), 2)
     figures["speedup_7dof"] = round(figures["pink_us_7dof"] / figures["mobitasc_us_7dof"], 2)
     figures["speedup_10dof"] = round(figures["pink_us_10dof"] / figures["mobitasc_us_10dof"], 2)
     for name, value in figures.items():

@@ -37,7 +37,7 @@ class Decision(NamedTuple):
 class Status(NamedTuple):
     """Where the strategy stands after a cycle."""
 
-    phase: Any  # the strategy's state (pick and place: a Phase)
+    phase: Any  # the strategy's state (a skill: the name of its state)
     paper_state: int  # the paper's state number (Fig. 5), 0: safe hold
     can: int  # the can being handled, -1: none
     contact_force: np.ndarray  # N, the tared plate force the strategy acts on (plate frame)
