@@ -197,3 +197,17 @@ def test_a_skill_built_from_python_data_reads_as_the_file_does():
     assert list(spec.states) == ["hold", "end"] and spec.states["hold"].transitions[0].when.kind == "after"
     with pytest.raises(SkillError, match=r"^<skill>: hold: 'position' is missing$"):
         build_skill({"skill": "x", "hold": {}, "tasks": {}, "initial": "a", "safe_hold": {}, "states": []})
+
+
+def test_a_force_of_the_wrong_sign(tmp_path):
+    old = 'z: {force: "${-strategy.force_reference_z}"'
+    message, path = bound(tmp_path, old, 'z: {force: "${strategy.force_reference_z}"')
+    assert message.startswith(
+        f"{path}:{line_of(TEXT, old)}: contact_y.constraints.z.force: -5.0 N pulls f2 off the surface"
+    )
+
+
+def test_a_controller_setting_out_of_range(tmp_path):
+    old = 'y: {force: "${strategy.hold_force_xy}", M: "${strategy.impedance_mass}"'
+    message, path = bound(tmp_path, old, 'y: {force: "${strategy.hold_force_xy}", M: -1.0')
+    assert message.startswith(f"{path}:{line_of(TEXT, old)}: contact_x.constraints.y: M:")

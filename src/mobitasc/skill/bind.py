@@ -99,6 +99,32 @@ def check_settings(spec: SkillSpec, strategy, knowledge) -> None:
                 )
 
 
+def check_constraints(spec: SkillSpec, context, hold: tuple[dict, dict]) -> None:
+    """Each constraint whose settings the strategy and knowledge alone give, built now: its
+    controller's own checks (M, D, K, gains) and the sign of a z force, before anything moves.
+
+    The force of a force constraint is the environment's on f2 along the output: pressing onto a
+    surface below f2 is a positive z force, so a negative one would pull the contact apart."""
+    from mobitasc.skill.runtime import constraint_of  # the runtime builds them the same way
+
+    for state in (*spec.states.values(), spec.safe_hold):
+        for constraint in state.constraints:
+            where = f"{constraint.where}: {state.name}.constraints.{constraint.output}"
+            try:
+                values = {key: value(context) for key, value in constraint.settings.items()}
+            except (MobitascError, KeyError, TypeError, AttributeError, IndexError):
+                continue  # it reads where the state begins or what an item recorded: checked when it runs
+            if constraint.kind == "force" and constraint.output == "z" and values["force"] < 0:
+                raise SkillError(
+                    f"{where}.force: {values['force']!r} N pulls f2 off the surface; a force constraint's "
+                    "force is the environment's on f2, positive when pressing down onto it"
+                )
+            try:
+                constraint_of(constraint, values, constraint.output, 0.0, hold)
+            except MobitascError as error:
+                raise SkillError(f"{where}: {error}") from None
+
+
 def spec_expressions(spec: SkillSpec):
     """Every (expression, where) of a skill."""
 

@@ -24,7 +24,14 @@ import numpy as np
 from mobitasc.errors import SkillError
 from mobitasc.interface import Feedback
 from mobitasc.loop import Decision, Status
-from mobitasc.skill.bind import build_controller, check_settings, hold_constraint, hold_controller, task_spec
+from mobitasc.skill.bind import (
+    build_controller,
+    check_constraints,
+    check_settings,
+    hold_constraint,
+    hold_controller,
+    task_spec,
+)
 from mobitasc.skill.context import Context, ItemRecord, Outputs, unwrapped
 from mobitasc.skill.monitors import CycleView, build_monitor
 from mobitasc.skill.spec import SkillSpec, StateSpec
@@ -71,6 +78,8 @@ class Skill:
         self.last: CycleResult | None = None  # the last solved task's result
         self.start_q = None
         self.places = list(spec.items(Context(self, None)))  # the items, from the settings alone
+        self.hold = hold_controller(spec.hold, Context(self, None))
+        check_constraints(spec, Context(self, None), self.hold)
         first = spec.states[spec.initial]
         if first.task is not None and task_spec(spec.tasks[first.task], robot).uncertain_joints:
             raise SkillError(
@@ -81,7 +90,6 @@ class Skill:
     def start(self, feedback: Feedback) -> None:
         self.start_q = feedback.q.copy()
         context = self._context(feedback)
-        self.hold = hold_controller(self.spec.hold, context)
         for name, task in self.spec.tasks.items():
             self.live[name] = build_controller(task, self.robot, context)
             self.ik[name] = build_controller(task, self.robot, context)
@@ -261,25 +269,8 @@ class Skill:
         for spec in state.constraints:
             for output in outputs if spec.output == "all" else (spec.output,):
                 reference = entry[outputs.index(output)]
-                bank.set(output, self._constraint(spec, output, reference, context))
-
-    def _constraint(self, spec, output: str, reference: float, context: Context):
-        values = {key: value(context) for key, value in spec.settings.items()}
-        if spec.kind == "hold":
-            return hold_constraint(self.hold, output in ROTATIONAL, reference)
-        if spec.kind == "velocity":
-            return VelocityConstraint(values["velocity"])
-        if spec.kind == "force":
-            return ForceConstraint(force_reference=values["force"], M=values["M"], D=values["D"])
-        if spec.kind == "impedance":
-            return ImpedanceConstraint(
-                M=values["M"],
-                D=values["D"],
-                K=values["K"],
-                reference=values.get("reference", reference),
-                reference_rate=0.0,
-            )
-        return PIConstraint(kp=values["kp"], ki=values["ki"], reference=values.get("reference", reference))
+                values = {key: value(context) for key, value in spec.settings.items()}
+                bank.set(output, constraint_of(spec, values, output, reference, self.hold))
 
     def _set_move(self, state: StateSpec, entry: np.ndarray, context: Context, t: float) -> None:
         legs = []
@@ -330,6 +321,26 @@ class Skill:
         if chi_u is None and controller.spec.uncertain_joints:
             chi_u = self.base.chi_u
         return controller.chain.update(controller.chain.full_configuration(q, chi_u)).y.copy()
+
+
+def constraint_of(spec, values: dict, output: str, reference: float, hold: tuple[dict, dict]):
+    """The constraint controller a ConstraintSpec describes, its settings ``values``; ``reference`` where a
+    position-type one holds when the spec gives none (where the state began)."""
+    if spec.kind == "hold":
+        return hold_constraint(hold, output in ROTATIONAL, reference)
+    if spec.kind == "velocity":
+        return VelocityConstraint(values["velocity"])
+    if spec.kind == "force":
+        return ForceConstraint(force_reference=values["force"], M=values["M"], D=values["D"])
+    if spec.kind == "impedance":
+        return ImpedanceConstraint(
+            M=values["M"],
+            D=values["D"],
+            K=values["K"],
+            reference=values.get("reference", reference),
+            reference_rate=0.0,
+        )
+    return PIConstraint(kp=values["kp"], ki=values["ki"], reference=values.get("reference", reference))
 
 
 def _leg(leg, goal: np.ndarray, context) -> tuple:
