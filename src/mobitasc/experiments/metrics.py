@@ -59,6 +59,7 @@ def judge_cans(truth, records: list, plate_inner: float, expect: dict) -> list[d
                 "radius_m": float(radius),
                 "height_m": float(height),
                 "placement_error_mm": float(1000 * np.linalg.norm(centre[:2] - [ideal["x"], ideal["y"]])),
+                "centre_mm": [float(1000 * centre[0]), float(1000 * centre[1])],  # where it stands in f1
                 "tilt_deg": math.degrees(tilt),
                 "failure": record.failure,
             }

@@ -73,17 +73,17 @@ class Skill:
         self.live: dict = {}
         self.ik: dict = {}
         self.active = None  # the task controller running (kept through joint moves and the safe hold)
-        self.active_task = None
         self.entry = None  # the running task's outputs where the state began (Outputs)
         self.last: CycleResult | None = None  # the last solved task's result
         self.start_q = None
-        self.places = list(spec.items(Context(self, None)))  # the items, from the settings alone
-        self.hold = hold_controller(spec.hold, Context(self, None))
-        check_constraints(spec, Context(self, None), self.hold)
+        settings_only = Context(self, None)
+        self.places = list(spec.items(settings_only))
+        self.hold = hold_controller(spec.hold, settings_only)
+        check_constraints(spec, settings_only, self.hold)
         first = spec.states[spec.initial]
-        if first.task is not None and task_spec(spec.tasks[first.task], robot).uncertain_joints:
+        if task_spec(spec.tasks[_task_of(first)], robot).uncertain_joints:
             raise SkillError(
-                f"{first.where}: {first.name}.task: the first state runs before the base is known; its task may not have uncertain joints"
+                f"{first.where}: {first.name}: the first state runs before the base is known; its task may not have uncertain joints"
             )
 
     # --- Strategy ---------------------------------------------------------------------------
@@ -93,9 +93,7 @@ class Skill:
         for name, task in self.spec.tasks.items():
             self.live[name] = build_controller(task, self.robot, context)
             self.ik[name] = build_controller(task, self.robot, context)
-        first = self.spec.states[self.spec.initial]
-        self.active_task = first.task or first.joint_move.task
-        self.active = self.live[self.active_task]
+        self.active = self.live[_task_of(self.spec.states[self.spec.initial])]
         self.state_start = feedback.time
         self._begin_item(0, feedback.time)
         self._enter(self.spec.initial, feedback)
@@ -199,7 +197,7 @@ class Skill:
         self.events = self.view.events = set()
         context = self._context(feedback)
         if state.task is not None:
-            self.active_task, self.active = state.task, self.live[state.task]
+            self.active = self.live[state.task]
         self.move, self.legs = None, []
         if state.joint_move is None:
             entry = self.outputs(self.active, feedback.q)
@@ -321,6 +319,10 @@ class Skill:
         if chi_u is None and controller.spec.uncertain_joints:
             chi_u = self.base.chi_u
         return controller.chain.update(controller.chain.full_configuration(q, chi_u)).y.copy()
+
+
+def _task_of(state: StateSpec) -> str:
+    return state.task if state.task is not None else state.joint_move.task
 
 
 def constraint_of(spec, values: dict, output: str, reference: float, hold: tuple[dict, dict]):

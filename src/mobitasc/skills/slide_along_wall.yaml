@@ -12,11 +12,15 @@ parameters:
   target_x: 0.18  # m in f1: where the can's centre ends, along the wall
   slide_speed: 0.02  # m/s
   slide_force: 1.5  # N against the wall (docs/results.md: 3 N tilts the can in the compliant cup)
+  unload_force: 1.0  # N down while the can settles: friction lets the cup pull it back onto its axis
+  # The descent comes down well clear of both walls: the cup may hold the can off its axis.
+  start_x: 0.08
+  wall_margin: 0.01
   height_max: ${knowledge.can_height_range[1]}
   # State 2 ends above the plate clear of the walls x = 0 and y = 0, reached straight down from the
   # hover height, the can's bottom search_clearance above the plate: the guarded z search is short.
   clear: ${knowledge.radius_max + strategy.approach_margin}
-  search_y: ${clear}
+  search_y: ${clear + wall_margin}
   search_z: ${item.reach + strategy.search_clearance}
   # The TCP height in f1 at which the held can's bottom clears the tallest can on the plate.
   hover_height: ${2 * height_max + strategy.approach_clearance}
@@ -104,8 +108,8 @@ states:
       # them the hover: the approach's descent stays in one family of solutions, away from the
       # limits near the plate.
       goals:
-        - ["${clear}", "${search_y}", "${search_z + (strategy.approach_clearance - strategy.search_clearance)}", 0.0, 0.0, "${pi}"]
-        - ["${clear}", "${search_y}", "${hover_height}", 0.0, 0.0, "${pi}"]
+        - ["${start_x}", "${search_y}", "${search_z + (strategy.approach_clearance - strategy.search_clearance)}", 0.0, 0.0, "${pi}"]
+        - ["${start_x}", "${search_y}", "${hover_height}", 0.0, 0.0, "${pi}"]
       time: ${strategy.transport_time}
     transitions:
       - {when: reached, to: approach}
@@ -117,8 +121,8 @@ states:
     needs_base: true
     constraints: {all: hold}
     move:
-      - {to: ["${clear}", "${search_y}", "${hover_height}", 0.0, 0.0, "${pi}"], speed: "${strategy.approach_speed}", min_time: 0.25}
-      - {to: ["${clear}", "${search_y}", "${search_z}", 0.0, 0.0, "${pi}"], speed: "${strategy.approach_speed}", min_time: 0.25}
+      - {to: ["${start_x}", "${search_y}", "${hover_height}", 0.0, 0.0, "${pi}"], speed: "${strategy.approach_speed}", min_time: 0.25}
+      - {to: ["${start_x}", "${search_y}", "${search_z}", 0.0, 0.0, "${pi}"], speed: "${strategy.approach_speed}", min_time: 0.25}
     transitions:
       - {when: reached, to: contact_z}
 
@@ -167,13 +171,15 @@ states:
       - when: {moved: {output: x, beyond: "${target_x}"}}
         fail: "the can did not reach x = ${target_x} m"
 
-  settle:  # x held where it got to, still pressed against the wall, until the can stands still
+  settle:  # x held where it got to, pressed against the wall, unloaded in z, until the can stands still
     number: 5
     task: place
     holding: true
     needs_base: true
     contact: true
-    constraints: {x: hold}
+    constraints:
+      x: hold
+      z: {force: "${unload_force}", M: "${strategy.impedance_mass}", D: "${strategy.force_damping}"}
     transitions:
       - {when: {still: {speed_below: 0.002, for: 0.3, outputs: [x]}}, to: release}
       - {when: {after: 3.0}, fail: "the can did not come to rest at x = ${target_x} m"}
