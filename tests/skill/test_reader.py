@@ -211,3 +211,12 @@ def test_a_controller_setting_out_of_range(tmp_path):
     old = 'y: {force: "${strategy.hold_force_xy}", M: "${strategy.impedance_mass}"'
     message, path = bound(tmp_path, old, 'y: {force: "${strategy.hold_force_xy}", M: -1.0')
     assert message.startswith(f"{path}:{line_of(TEXT, old)}: contact_x.constraints.y: M:")
+
+
+def test_a_file_is_read_once_until_it_changes(tmp_path):
+    path = tmp_path / "skill.yaml"
+    path.write_text(TEXT)
+    first = load_skill(path)
+    assert load_skill(path) is first  # a campaign's episodes share one reading
+    path.write_text(TEXT.replace("skill: pick_and_place", "skill: pick_and_place_edited"))
+    assert load_skill(path).name == "pick_and_place_edited"

@@ -42,14 +42,29 @@ def shipped_skills() -> list[str]:
 
 
 def load_skill(name_or_path: str | pathlib.Path) -> SkillSpec:
-    """Read and check a skill file (a shipped skill by its name); SkillError naming file and line."""
+    """Read and check a skill file (a shipped skill by its name); SkillError naming file and line.
+
+    A file is read once per process while it stays as it was (its path, modification time and size):
+    a campaign's episodes share it, and parsing costs more than a short episode's planning."""
     path = skill_path(name_or_path)
     if not path.exists():
         raise SkillError(
             f"skill {str(name_or_path)!r}: no such file; the shipped skills are {', '.join(shipped_skills())}"
         )
-    data = read_settings(path, "skill", SkillError, loader=LineLoader)
-    return build_skill(data, str(path))
+    try:
+        info = path.stat()
+        key = (str(path.resolve()), info.st_mtime_ns, info.st_size)
+    except OSError:
+        key = None  # read_settings names the problem
+    if key is not None and key in _READ:
+        return _READ[key]
+    spec = build_skill(read_settings(path, "skill", SkillError, loader=LineLoader), str(path))
+    if key is not None:
+        _READ[key] = spec
+    return spec
+
+
+_READ: dict[tuple, SkillSpec] = {}
 
 
 def build_skill(data: Any, file: str = "<skill>") -> SkillSpec:
