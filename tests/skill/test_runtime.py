@@ -84,3 +84,29 @@ def test_a_failing_transition_ends_in_the_safe_hold_with_its_reason():
         feedback = robot.exchange(command)
     assert skill.state.name == "safe_hold" and skill.outcome == "nobody said go"
     assert [name for _, name in skill.transitions] == ["wait", "safe_hold"]
+
+
+def test_a_state_without_a_move_is_never_done_moving():
+    # rise (a move) is followed by a state with no move whose move_done must not carry over.
+    spec = waiting_skill("go")
+    spec.states["rise"].transitions[0].to = "linger"
+    linger = build_skill(
+        {
+            "skill": "linger",
+            "hold": HOLD,
+            "tasks": {"arm": TASK},
+            "initial": "linger",
+            "safe_hold": {"constraints": {"all": "hold"}},
+            "states": {
+                "linger": {"number": 4, "task": "arm", "transitions": [{"when": "move_done", "to": "done"}]},
+                "done": {"number": 3, "task": "arm", "final": True},
+            },
+        }
+    ).states["linger"]
+    spec.states["linger"] = linger
+    robot, skill, tracker, feedback, dt = started(spec)
+    skill.post("go")
+    while feedback.time < 2.0:
+        command, record = cycle(feedback, tracker, skill, dt)
+        feedback = robot.exchange(command)
+    assert record.phase == "linger"  # the rise's move was done; this state has none

@@ -89,7 +89,7 @@ class Skill:
     # --- Strategy ---------------------------------------------------------------------------
     def start(self, feedback: Feedback) -> None:
         self.start_q = feedback.q.copy()
-        context = self._context(feedback)
+        context = Context(self, feedback)
         for name, task in self.spec.tasks.items():
             self.live[name] = build_controller(task, self.robot, context)
             self.ik[name] = build_controller(task, self.robot, context)
@@ -144,8 +144,8 @@ class Skill:
             if self.move is not None:
                 view.move_done = not self.legs and self.move.done()
                 view.reached = view.move_done and _close(result.y, self.move.goal, self.leg_tolerance)
-            for monitor in self.stateful:
-                monitor.update(view)
+        for monitor in self.stateful:
+            monitor.update(view)
         for transition, monitor in self.monitors:
             if monitor.check(view):
                 self._fire(transition, feedback, result)
@@ -185,9 +185,6 @@ class Skill:
         self.items.append(self.item)
         self.view.items_left = index + 1 < len(self.places)
 
-    def _context(self, feedback: Feedback, result: CycleResult | None = None) -> Context:
-        return Context(self, feedback, result)
-
     def _enter(self, name: str, feedback: Feedback) -> None:
         state = self.spec.safe_hold if name == SAFE_HOLD else self.spec.states[name]
         t = feedback.time
@@ -195,7 +192,8 @@ class Skill:
         log.info("t=%.3f can %d: %s", t, self.item.index, name)
         self.state, self.state_start = state, t
         self.events = self.view.events = set()
-        context = self._context(feedback)
+        self.view.move_done = self.view.reached = False  # a state without a move never reaches one
+        context = Context(self, feedback)
         if state.task is not None:
             self.active = self.live[state.task]
         self.move, self.legs = None, []
@@ -230,7 +228,7 @@ class Skill:
         )
 
     def _fire(self, transition, feedback: Feedback, result: CycleResult | None) -> None:
-        context = self._context(feedback, result)
+        context = Context(self, feedback, result)
         for action in (*self.state.on_exit, *transition.do):
             self._act(action, context, feedback)
         if transition.fail is not None:
