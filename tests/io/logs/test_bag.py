@@ -17,7 +17,9 @@ from mobitasc.io.logs.bag import TOPICS, McapLogWriter
 from mobitasc.io.logs.split_bag import bag_files
 
 NAMES = ["joint_1_l", "joint_2_l", "joint_7_l", "joint_3_l", "joint_4_l", "joint_5_l", "joint_6_l"]
-COUNTS = {"/joint_states": 50, "/imu": 40, "/odom": 7, "/ft": 33, "/tf": 11}
+COUNTS = {"/joint_states": 50, "/imu": 40, "/odom": 7, "/ft": 33, "/tf": 11, "/wheel": 10, "/camera": 3}
+RECEIVED = ("/wheel", "/camera")  # readings logged when received, here 10 ms (wheel) and 0.2 s (camera) late
+DELAY = {"/wheel": 0.01, "/camera": 0.2}
 
 
 def _quat_z(psi: float) -> np.ndarray:
@@ -55,6 +57,14 @@ def _write_log(path: Path, time_offset: float = 0.0) -> dict:
                     t, [("world", "base_link", tr, _quat_z(psi)), ("base_link", "plate", [0.1, 0, 0.3], [0, 0, 0, 1])]
                 )
                 written["/tf"].append((t, tr, _quat_z(psi)))
+            if k < COUNTS["/wheel"]:
+                twist = rng.normal(size=3)
+                log.write_wheel(t, twist, received=t + DELAY["/wheel"])
+                written["/wheel"].append((t, twist, t + DELAY["/wheel"]))
+            if k < COUNTS["/camera"]:
+                pose = rng.uniform(-3, 3, size=3)
+                log.write_camera(t, pose, received=t + DELAY["/camera"])
+                written["/camera"].append((t, pose, t + DELAY["/camera"]))
     assert log.counts == COUNTS
     return written
 
@@ -82,6 +92,13 @@ def _check_values(topic: str, msg, expected) -> None:
         assert np.array_equal(full[np.ix_([0, 1, 5], [0, 1, 5])], cov)
         assert msg.twist.twist.linear.x == twist[0] and msg.twist.twist.angular.z == twist[2]
         assert (msg.header.frame_id, msg.child_frame_id) == ("world", "base_link")
+    elif topic == "/wheel":
+        v = msg.twist
+        assert [v.linear.x, v.linear.y, v.angular.z] == list(expected[1]) and msg.header.frame_id == "base_link"
+    elif topic == "/camera":
+        p, o = msg.pose.position, msg.pose.orientation
+        assert [p.x, p.y] == list(expected[1][:2]) and msg.header.frame_id == "world"
+        assert [o.x, o.y, o.z, o.w] == list(_quat_z(expected[1][2]))
     elif topic == "/ft":
         w = msg.wrench
         assert [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z] == list(expected[1])
@@ -141,7 +158,8 @@ def test_reads_back_with_rosbags_as_a_rosbag2_directory(tmp_path):
     assert {t: len(v) for t, v in seen.items()} == COUNTS
     for topic, msgs in seen.items():
         for (timestamp, msg), expected in zip(msgs, written[topic], strict=True):
-            assert timestamp == round((1_700_000_000.0 + expected[0]) * 1e9)
+            logged = expected[-1] if topic in RECEIVED else expected[0]  # received, or else captured
+            assert timestamp == round((1_700_000_000.0 + logged) * 1e9)
             _check_values(topic, msg, (expected[0] + 1_700_000_000.0, *expected[1:]))
 
 

@@ -15,9 +15,13 @@ Topics and types::
     /odom          nav_msgs/msg/Odometry        (the base estimate, with covariance)
     /ft            geometry_msgs/msg/WrenchStamped
     /tf            tf2_msgs/msg/TFMessage
+    /wheel         geometry_msgs/msg/TwistStamped   (the wheel odometry's body twist)
+    /camera        geometry_msgs/msg/PoseStamped    (the camera's base pose in the world)
 
 Times ``t`` are in seconds on the run's clock; ``time_offset`` (s) is added to form the ROS
-stamps and log times (pass ``time.time()`` at the start of a run for wall-clock stamps).
+stamps and log times (pass ``time.time()`` at the start of a run for wall-clock stamps). A sensor
+reading is stamped when captured; given ``received`` (s, on the same clock) it is logged then, when
+the controller got it, as ``ros2 bag record`` would, so a reader can tell capture from arrival.
 Quaternions are (x, y, z, w), as in ROS. Readings may be non-finite (a faulty sensor's NaN or inf is
 valid in a ROS message, and is what the controller received): they are written as they are and
 counted per topic in ``non_finite``. The writer is a context manager: a run that fails with an
@@ -42,6 +46,8 @@ TOPICS = {
     "/odom": "nav_msgs/msg/Odometry",
     "/ft": "geometry_msgs/msg/WrenchStamped",
     "/tf": "tf2_msgs/msg/TFMessage",
+    "/wheel": "geometry_msgs/msg/TwistStamped",
+    "/camera": "geometry_msgs/msg/PoseStamped",
 }
 
 _TYPES = get_typestore(Stores.ROS2_HUMBLE)
@@ -62,6 +68,8 @@ _Imu = _TYPES.types["sensor_msgs/msg/Imu"]
 _Odometry = _TYPES.types["nav_msgs/msg/Odometry"]
 _WrenchStamped = _TYPES.types["geometry_msgs/msg/WrenchStamped"]
 _TFMessage = _TYPES.types["tf2_msgs/msg/TFMessage"]
+_TwistStamped = _TYPES.types["geometry_msgs/msg/TwistStamped"]
+_PoseStamped = _TYPES.types["geometry_msgs/msg/PoseStamped"]
 
 _PLANAR = (0, 1, 5)  # x, y, yaw rows/columns of a ROS 6x6 (x, y, z, rx, ry, rz) covariance
 _MAX_STAMP_NS = 2**31 * 1_000_000_000  # builtin_interfaces/Time counts seconds in an int32
@@ -113,6 +121,7 @@ class McapLogWriter:
         linear_acceleration,
         orientation=None,
         *,
+        received: float | None = None,
         angular_velocity_covariance=None,
         linear_acceleration_covariance=None,
         orientation_covariance=None,
@@ -137,6 +146,7 @@ class McapLogWriter:
                 _Vector3(*self._vec(linear_acceleration, 3, "Imu.linear_acceleration")),
                 self._cov(linear_acceleration_covariance, 3, "Imu.linear_acceleration_covariance"),
             ),
+            received,
         )
 
     def write_odometry(
@@ -207,6 +217,21 @@ class McapLogWriter:
         fx, fy, fz, tx, ty, tz = self._vec(wrench, 6, "WrenchStamped.wrench")
         self._write("/ft", header, _WrenchStamped(header, _Wrench(_Vector3(fx, fy, fz), _Vector3(tx, ty, tz))))
 
+    def write_wheel(self, t: float, twist, *, received: float | None = None, frame_id: str = "base_link") -> None:
+        """Wheel odometry's body twist (vx, vy, wz) in m/s and rad/s, captured at t."""
+        header = self._header(t, frame_id)
+        vx, vy, wz = self._vec(twist, 3, "wheel twist (vx, vy, wz)")
+        self._write(
+            "/wheel", header, _TwistStamped(header, _Twist(_Vector3(vx, vy, 0.0), _Vector3(0.0, 0.0, wz))), received
+        )
+
+    def write_camera(self, t: float, pose, *, received: float | None = None, frame_id: str = "world") -> None:
+        """The camera's base pose (x, y, psi) in m and rad in ``frame_id``, captured at t."""
+        header = self._header(t, frame_id)
+        x, y, psi = self._vec(pose, 3, "camera pose (x, y, psi)")
+        quat = self._quat((0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2)), "PoseStamped.pose.orientation")
+        self._write("/camera", header, _PoseStamped(header, _Pose(_Point(x, y, 0.0), _Quaternion(*quat))), received)
+
     def write_tf(self, t: float, transforms) -> None:
         """Transforms as (parent frame, child frame, translation (3,) m, rotation (x, y, z, w))."""
         stamp = self._header(t, "").stamp
@@ -251,11 +276,17 @@ class McapLogWriter:
             )
         return _Header(_Time(*divmod(ns, 1_000_000_000)), frame_id)
 
-    def _write(self, topic: str, header, message) -> None:
-        """Serialize ``message`` and log it at its header's stamp."""
+    def _write(self, topic: str, header, message, received: float | None = None) -> None:
+        """Serialize ``message`` and log it at its header's stamp, or at ``received`` when given."""
         if self._closed:
             raise RuntimeError(f"log {self.path} is closed")
-        ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+        if received is None:
+            ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+        else:
+            finite = self._finite  # the log time is no reading: it leaves the message's mark as it is
+            stamp = self._header(received, "").stamp
+            self._finite = finite
+            ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         self._bag.write(topic, TOPICS[topic], _TYPES, ns, _TYPES.serialize_cdr(message, TOPICS[topic]))
         self.counts[topic] += 1
         self.non_finite[topic] += not self._finite

@@ -1,7 +1,8 @@
 """The controller's view of a run as ROS 2 topics (:mod:`mobitasc.io.logs.bag`), from the loop's records.
 
-/joint_states: the measured arm joints each control cycle; /imu, /ft: each reading the controller
-received (stamped when captured); /odom: the estimator's base pose and body twist with their
+/joint_states: the measured arm joints each control cycle; /imu, /wheel, /camera, /ft: each reading
+the controller received (stamped when captured; the base sensors' logged at their arrival, so that
+``mobitasc estimate RUN_DIR`` runs the estimator on them as the controller did); /odom: the estimator's base pose and body twist with their
 covariances, whenever the tracker refreshed it (the estimator's rate); /tf at the same rate:
 world -> base_link (the smoothed pose the controller acts on, chi_u) and world -> tcp_l (the
 controller's forward kinematics with that pose). A :class:`~mobitasc.loop.CycleLog`.
@@ -45,7 +46,11 @@ class RunLog:
         for measurement in feedback.measurements:
             if measurement.sensor == "imu":
                 ax, ay, wz = measurement.values
-                writer.write_imu(measurement.t_capture, (0.0, 0.0, wz), (ax, ay, 0.0))
+                writer.write_imu(measurement.t_capture, (0.0, 0.0, wz), (ax, ay, 0.0), received=measurement.t_arrival)
+            elif measurement.sensor == "wheel":
+                writer.write_wheel(measurement.t_capture, measurement.values, received=measurement.t_arrival)
+            elif measurement.sensor == "camera":
+                writer.write_camera(measurement.t_capture, measurement.values, received=measurement.t_arrival)
             elif measurement.sensor == "ft":
                 writer.write_wrench(measurement.t_capture, measurement.values)
 
