@@ -348,6 +348,7 @@ def test_rejections_are_counted_with_reasons_and_leave_the_state_unchanged():
         (Measurement("wheel", 3.0, 3.0, np.array(["a", "b", "c"], dtype=object)), "bad_shape"),
         (Measurement("camera", 2.9, 3.0, np.array([1.0, np.nan, 0.5])), "non_finite"),
         (Measurement("imu", math.inf, 3.0, np.zeros(3)), "non_finite"),
+        (Measurement("camera", 2.9, 3.0, np.array([1e100, 2.0, 0.5])), "out_of_range"),
         (Measurement("camera", 2.45, 3.0, np.array([1.0, 2.0, 0.5])), "too_old"),
         (Measurement("camera", 2.9, 3.0, np.array([11.0, 2.0, 0.5])), "gated"),
     ]
@@ -359,10 +360,10 @@ def test_rejections_are_counted_with_reasons_and_leave_the_state_unchanged():
     np.testing.assert_array_equal(after.covariance, before.covariance)
     stats = estimator.stats
     assert stats.rejected == {
-        "unknown_sensor": 1, "bad_shape": 2, "non_finite": 2, "too_old": 1, "gated": 1, "camera_ignored": 0,
-        "numerical": 0,
+        "unknown_sensor": 1, "bad_shape": 2, "non_finite": 2, "out_of_range": 1, "too_old": 1, "gated": 1,
+        "camera_ignored": 0, "numerical": 0,
     }  # fmt: skip
-    assert stats.rejected_by_sensor == {"lidar": 1, "imu": 2, "wheel": 1, "camera": 3}
+    assert stats.rejected_by_sensor == {"lidar": 1, "imu": 2, "wheel": 1, "camera": 4}
     # Inside the 0.5 s window a frame is fused; the history was pruned many times on the way.
     assert estimator.push(Measurement("camera", 2.55, 3.0, np.array([1.0, 2.0, 0.5])))
     assert estimator.oldest_time() == pytest.approx(2.5)

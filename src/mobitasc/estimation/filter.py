@@ -20,8 +20,8 @@ Methods (``OOSM_METHODS``; hyphens are accepted for underscores):
   order, i.e. it peeks at each frame before it would have arrived.
 
 Rejections never raise: :meth:`BaseEstimator.push` returns False and counts the reason in
-:attr:`BaseEstimator.stats` (``unknown_sensor``, ``bad_shape``, ``non_finite``, ``too_old``,
-``gated``, ``camera_ignored``, ``numerical``).
+:attr:`BaseEstimator.stats` (``unknown_sensor``, ``bad_shape``, ``non_finite``, ``out_of_range``
+(a value beyond ``MAX_READING``), ``too_old``, ``gated``, ``camera_ignored``, ``numerical``).
 
 The innovation gate keeps outliers out, but it would also keep a sensor out for good once the
 filter has drifted from it (odometry slip against the camera, an IMU bias jump). A camera or IMU
@@ -61,7 +61,13 @@ from mobitasc.spatial import wrap_angle
 # noise between sensor clocks (0.05 * 3 != 0.01 * 15) without snapping real sub-step offsets.
 SAME_TIME = 1e-9
 
-REJECTION_REASONS = ("unknown_sensor", "bad_shape", "non_finite", "too_old", "gated", "camera_ignored", "numerical")
+REJECTION_REASONS = (
+    "unknown_sensor", "bad_shape", "non_finite", "out_of_range", "too_old", "gated", "camera_ignored", "numerical",
+)  # fmt: skip
+
+# No reading of a base on a floor comes near this (m, m/s, m/s^2, rad, rad/s): a larger one is a
+# corrupt value, and its square (in a residual, a re-anchored variance) would swamp the covariance.
+MAX_READING = 1e6
 
 EST_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "sx", "sy", "spsi")
 
@@ -98,6 +104,11 @@ class EstimatorStats:
 
     def total_rejected(self) -> int:
         return sum(self.rejected.values())
+
+
+def usable_reading(values) -> bool:
+    """Whether every value of a reading is finite and within ``MAX_READING``: one the filter can take."""
+    return all(abs(v) <= MAX_READING for v in values)  # False for NaN too
 
 
 def normalize_method(method: str) -> str:
@@ -188,6 +199,8 @@ class BaseEstimator:
             if len(z) != 3:
                 return self._reject(sensor, "bad_shape", f"{sensor} values must be three numbers, got {values!r}")
             return self._reject(sensor, "non_finite", f"{sensor} at t={t}: non-finite time or values {z}")
+        if not usable_reading(z):
+            return self._reject(sensor, "out_of_range", f"{sensor} at t={t}: a value beyond {MAX_READING:g}: {z}")
         history = self._history
         t_k = history.times[history.n - 1]
         if code == CAMERA:
@@ -344,9 +357,24 @@ def estimate_log(
     initial_time: float | None = None,
     stats: EstimatorStats | None = None,
 ) -> list[tuple[float, ...]]:
-    """Run a recorded log (in arrival order) and return one ``EST_COLUMNS`` row per IMU sample.
+    """:func:`estimate_states` as ``EST_COLUMNS`` rows."""
+    return [
+        estimate_row(state)
+        for state in estimate_states(measurements, method, config, initial_pose, initial_time, stats)
+    ]
 
-    Each row is the estimate at the IMU sample's arrival time after everything that had arrived by
+
+def estimate_states(
+    measurements: Iterable[Measurement],
+    method: str = "replay",
+    config: EstimatorConfig = EstimatorConfig(),
+    initial_pose=None,
+    initial_time: float | None = None,
+    stats: EstimatorStats | None = None,
+) -> list[BaseState]:
+    """Run a recorded log (in arrival order) and return one estimate per IMU sample.
+
+    Each is the estimate at the IMU sample's arrival time after everything that had arrived by
     then was pushed: what a controller would have had. ``initial_time`` defaults to the earliest
     capture time, ``initial_pose`` to the first camera frame's values (else the origin). With
     ``method="oracle"`` every measurement is taken to arrive at its capture time. If ``stats`` is
@@ -362,16 +390,15 @@ def estimate_log(
     if initial_time is None:
         initial_time = min(m.t_capture for m in log)
     if initial_pose is None:
-        cameras = (m.values for m in log if m.sensor == "camera" and np.all(np.isfinite(m.values)))
+        cameras = (m.values for m in log if m.sensor == "camera" and usable_reading(m.values))
         initial_pose = next(cameras, (0.0, 0.0, 0.0))
     estimator = BaseEstimator(config, method, initial_pose, initial_time)
-    rows = []
+    states = []
     for m in log:
         estimator.push(m)
         if m.sensor == "imu":
-            when = m.t_capture if method == "oracle" else m.t_arrival
-            rows.append(estimate_row(estimator.estimate(when)))
+            states.append(estimator.estimate(m.t_capture if method == "oracle" else m.t_arrival))
     if stats is not None:
         for field in dataclasses.fields(EstimatorStats):
             setattr(stats, field.name, getattr(estimator.stats, field.name))
-    return rows
+    return states

@@ -1,7 +1,7 @@
 """The base estimate a controller acts on, kept from cycle to cycle: the estimator tracker.
 
 Each cycle (:meth:`EstimatorTracker.update`) it
-1. starts the :class:`~mobitasc.estimation.BaseEstimator` on the first camera frame (the only
+1. starts the :class:`~mobitasc.estimation.BaseEstimator` on the first usable camera frame (the only
    absolute pose there is: the estimate starts from it at its capture time) and pushes every
    later base reading (IMU, wheels, camera) into it;
 2. refreshes the estimate every ``period`` seconds (the IMU rate: an estimate is a prediction of
@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from mobitasc.estimation.config import EstimatorConfig
-from mobitasc.estimation.filter import BaseEstimator, BaseState
+from mobitasc.estimation.filter import BaseEstimator, BaseState, usable_reading
 from mobitasc.interface import Feedback, Measurement
 from mobitasc.jit import choose, compiled
 from mobitasc.spatial import wrap_angle
@@ -96,7 +96,7 @@ class EstimatorTracker:
                 continue
             if self.estimator is not None:
                 self.estimator.push(measurement)
-            elif measurement.sensor == "camera" and np.all(np.isfinite(measurement.values)):
+            elif measurement.sensor == "camera" and usable_reading(measurement.values):
                 self._start(measurement, feedback.time)
             elif self.catch_up:
                 self._early.append(measurement)
