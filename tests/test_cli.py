@@ -90,22 +90,21 @@ def test_a_wrong_typed_override_is_one_line_naming_the_key(command, override, me
 def test_estimate_names_the_file_it_cannot_use(tmp_path, capsys):
     log = tmp_path / "log.csv"
     log.write_text("sensor,t_capture,t_arrival,a,b,c\nimu,0.0,0.0,0,0,0\ncamera,0.0,0.01,0,0,0\n")
-    tmp_path.joinpath("latin1.csv").write_bytes(b"sensor,t_capture\ncaf\xe9\n")
+    tmp_path.joinpath("latin1.csv").write_bytes(b"sensor,t_capture,t_arrival,a,b,c\ncaf\xe9\n")
     tmp_path.joinpath("latin1.yaml").write_bytes(b"q_ba: 1 # caf\xe9\n")
+    latin1 = str(tmp_path / "latin1.csv")
     cases = [
-        ([str(tmp_path / "latin1.csv"), "--out", str(tmp_path / "e.csv")], "log", "latin1.csv", "not UTF-8 text"),
+        ([latin1, "--out", str(tmp_path / "e.csv")], f"{latin1}:2: not UTF-8 text"),
         (
             [str(log), "--out", str(tmp_path / "e.csv"), "--config", str(tmp_path / "latin1.yaml")],
-            "estimator config",
-            "latin1.yaml",
-            "UTF-8",
+            f"estimator config '{tmp_path / 'latin1.yaml'}': not UTF-8 text",
         ),
-        ([str(log), "--out", str(tmp_path)], "out", str(tmp_path), "Is a directory"),
-        ([str(log), "--out", str(log / "e.csv")], "out", "e.csv", "Not a directory"),
+        ([str(log), "--out", str(tmp_path)], f"--out '{tmp_path}': is a directory"),
+        ([str(log), "--out", str(log / "e.csv")], f"--out '{log / 'e.csv'}': Not a directory"),
     ]
-    for argv, what, name, message in cases:
+    for argv, message in cases:
         line = _one_line_error(capsys, ["estimate", *argv])
-        assert line.startswith(f"mobitasc estimate: {what} '") and name in line and message in line, line
+        assert line.startswith(f"mobitasc estimate: {message}"), line
 
 
 def test_experiment_names_an_out_it_cannot_write(tmp_path, capsys):

@@ -8,8 +8,9 @@ in arrival order::
     camera,t_capture,t_arrival,x,y,psi      world position m, yaw rad
 
 Times are in seconds on one clock. Only the estimator's sensors are logged (F/T readings are
-left out). Numbers are written with ``repr`` so they read back bit for bit. A row that cannot be read raises :class:`LogFormatError` with
-its line number. Non-finite *values* (nan, inf) are read as such: the estimator rejects and counts
+left out). Numbers are written with ``repr`` so they read back bit for bit. A row that cannot be read
+(not UTF-8, longer than ``MAX_LINE_BYTES``, malformed) raises :class:`LogFormatError` with its line
+number. Non-finite *values* (nan, inf) are read as such: the estimator rejects and counts
 them, as it would on the robot. EST.csv: header ``t,x,y,psi,vx,vy,wz,sx,sy,spsi``.
 """
 
@@ -27,48 +28,65 @@ from mobitasc.estimation.model import SENSOR_NAMES
 from mobitasc.interface import Measurement
 
 LOG_COLUMNS = ("sensor", "t_capture", "t_arrival", "a", "b", "c")
+MAX_LINE_BYTES = 4096  # six numbers at full precision take under 200
+
+
+def _lines(path: pathlib.Path):
+    """(line number, text) of each line, read with a length limit: a huge field is a wrong file, not a row."""
+    with path.open("rb") as handle:
+        number = 0
+        while line := handle.readline(MAX_LINE_BYTES + 1):
+            number += 1
+            if len(line) > MAX_LINE_BYTES and not line.endswith(b"\n"):
+                raise LogFormatError(f"{path}:{number}: line longer than {MAX_LINE_BYTES} bytes; a row is six numbers")
+            try:
+                yield number, line.decode("utf-8")
+            except UnicodeDecodeError as error:
+                raise LogFormatError(
+                    f"{path}:{number}: not UTF-8 text ({error.reason} at column {error.start + 1})"
+                ) from None
 
 
 def read_log(path: str | pathlib.Path) -> list[Measurement]:
     """The measurements of a LOG.csv, in file (arrival) order."""
     path = pathlib.Path(path)
     measurements = []
-    with path.open(newline="") as handle:
-        rows = csv.reader(handle)
-        header = next(rows, None)
-        if header is None or tuple(cell.strip() for cell in header) != LOG_COLUMNS:
-            raise LogFormatError(f"{path}:1: header must be {','.join(LOG_COLUMNS)}, got {','.join(header or [])!r}")
-        previous_arrival = -math.inf
-        for row in rows:
-            line = rows.line_num
-            if not row or (len(row) == 1 and not row[0].strip()):
-                continue
-            where = f"{path}:{line}"
-            if len(row) != len(LOG_COLUMNS):
-                raise LogFormatError(
-                    f"{where}: expected {len(LOG_COLUMNS)} fields ({','.join(LOG_COLUMNS)}), got {len(row)}"
-                )
-            sensor = row[0].strip()
-            if sensor not in SENSOR_NAMES:
-                raise LogFormatError(f"{where}: sensor must be one of {', '.join(SENSOR_NAMES)}, got {sensor!r}")
-            numbers = []
-            for name, cell in zip(LOG_COLUMNS[1:], row[1:]):
-                try:
-                    numbers.append(float(cell))
-                except ValueError:
-                    raise LogFormatError(f"{where}: {name} must be a number, got {cell.strip()!r}") from None
-            t_capture, t_arrival = numbers[0], numbers[1]
-            for name, value in (("t_capture", t_capture), ("t_arrival", t_arrival)):
-                if not math.isfinite(value):
-                    raise LogFormatError(f"{where}: {name} must be a finite time in s, got {value!r}")
-            if t_arrival < t_capture:
-                raise LogFormatError(f"{where}: t_arrival {t_arrival!r} must be >= t_capture {t_capture!r}")
-            if t_arrival < previous_arrival:
-                raise LogFormatError(
-                    f"{where}: rows must be in arrival order; t_arrival {t_arrival!r} < previous {previous_arrival!r}"
-                )
-            previous_arrival = t_arrival
-            measurements.append(Measurement(sensor, t_capture, t_arrival, np.array(numbers[2:])))
+    lines = _lines(path)
+    _, first = next(lines, (1, ""))
+    header = next(csv.reader([first]), [])
+    if tuple(cell.strip() for cell in header) != LOG_COLUMNS:
+        raise LogFormatError(f"{path}:1: header must be {','.join(LOG_COLUMNS)}, got {','.join(header)!r}")
+    previous_arrival = -math.inf
+    for line, text in lines:
+        row = next(csv.reader([text]), [])
+        if not row or (len(row) == 1 and not row[0].strip()):
+            continue
+        where = f"{path}:{line}"
+        if len(row) != len(LOG_COLUMNS):
+            raise LogFormatError(
+                f"{where}: expected {len(LOG_COLUMNS)} fields ({','.join(LOG_COLUMNS)}), got {len(row)}"
+            )
+        sensor = row[0].strip()
+        if sensor not in SENSOR_NAMES:
+            raise LogFormatError(f"{where}: sensor must be one of {', '.join(SENSOR_NAMES)}, got {sensor!r}")
+        numbers = []
+        for name, cell in zip(LOG_COLUMNS[1:], row[1:]):
+            try:
+                numbers.append(float(cell))
+            except ValueError:
+                raise LogFormatError(f"{where}: {name} must be a number, got {cell.strip()!r}") from None
+        t_capture, t_arrival = numbers[0], numbers[1]
+        for name, value in (("t_capture", t_capture), ("t_arrival", t_arrival)):
+            if not math.isfinite(value):
+                raise LogFormatError(f"{where}: {name} must be a finite time in s, got {value!r}")
+        if t_arrival < t_capture:
+            raise LogFormatError(f"{where}: t_arrival {t_arrival!r} must be >= t_capture {t_capture!r}")
+        if t_arrival < previous_arrival:
+            raise LogFormatError(
+                f"{where}: rows must be in arrival order; t_arrival {t_arrival!r} < previous {previous_arrival!r}"
+            )
+        previous_arrival = t_arrival
+        measurements.append(Measurement(sensor, t_capture, t_arrival, np.array(numbers[2:])))
     return measurements
 
 
