@@ -124,3 +124,60 @@ def test_oracle_sees_frames_at_capture_time(log):
     oracle = estimate_log(log.measurements, "oracle", initial_pose=(0, 0, 0), initial_time=0.0)
     replay = estimate_log(undelayed, "replay", initial_pose=(0, 0, 0), initial_time=0.0)
     np.testing.assert_array_equal(np.array(oracle), np.array(replay))
+
+
+def _estimate_fails(argv, capsys) -> str:
+    """Run `mobitasc estimate ARGV`, expect exit code 2 and one line on stderr; that line."""
+    assert mobitasc(["estimate", *argv]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and error.startswith("mobitasc estimate: ")
+    return error
+
+
+def test_a_log_that_is_not_utf8_names_its_line(tmp_path, capsys):
+    path = tmp_path / "log.csv"
+    path.write_bytes((HEADER + "imu,0.01,0.01,0,0,0\n").encode() + b"imu,0.02,0.02,0,0,\xff\n")
+    error = _estimate_fails([str(path), "--out", str(tmp_path / "est.csv")], capsys)
+    assert f"{path}:3: not UTF-8 text (invalid start byte at column 19)" in error
+
+
+def test_a_10_mb_field_names_its_line_without_reading_it_whole(tmp_path, capsys):
+    path = tmp_path / "log.csv"
+    path.write_text(HEADER + "imu,0.01,0.01,0,0,0\nimu,0.02,0.02,0,0," + "1" * 10_000_000 + "\n")
+    error = _estimate_fails([str(path), "--out", str(tmp_path / "est.csv")], capsys)
+    assert f"{path}:3: line longer than 4096 bytes" in error
+
+
+def test_out_naming_a_directory_is_refused(tmp_path, capsys):
+    path = tmp_path / "log.csv"
+    path.write_text(HEADER + "imu,0.01,0.01,0,0,0\n")
+    error = _estimate_fails([str(path), "--out", str(tmp_path)], capsys)
+    assert f"--out '{tmp_path}': is a directory" in error
+    assert {p.name for p in tmp_path.iterdir()} == {"log.csv"}
+
+
+def test_a_non_finite_initial_pose_is_refused(tmp_path, capsys):
+    path = tmp_path / "log.csv"
+    path.write_text(HEADER + "imu,0.01,0.01,0,0,0\n")
+    error = _estimate_fails([str(path), "--out", str(tmp_path / "est.csv"), "--initial-pose", "nan", "0", "0"], capsys)
+    assert "--initial-pose: must be three finite numbers (x m, y m, psi rad), got nan 0.0 0.0" in error
+    assert not (tmp_path / "est.csv").exists()
+
+
+def test_absurd_camera_values_are_rejected_and_counted_not_nan_rows(tmp_path, log, capsys):
+    """1e100 frames (the first one too) would start the filter there or, re-anchored on, swamp its covariance."""
+    path = tmp_path / "log.csv"
+    frames = [i for i, m in enumerate(log.measurements) if m.sensor == "camera"]
+    absurd = [
+        type(m)(m.sensor, m.t_capture, m.t_arrival, np.full(3, 1e100)) if i in frames[::2] else m
+        for i, m in enumerate(log.measurements)
+    ]
+    write_sensor_log(path, absurd)
+    assert mobitasc(["estimate", str(path), "--out", str(tmp_path / "est.csv")]) == 0
+    assert f"'out_of_range': {len(frames[::2])}" in capsys.readouterr().err
+    rows = np.genfromtxt(tmp_path / "est.csv", delimiter=",", skip_header=1)
+    assert np.all(np.isfinite(rows))
+    # the same as a log without those frames (from the same start time): they changed nothing
+    kept = [m for i, m in enumerate(log.measurements) if i not in frames[::2]]
+    start = min(m.t_capture for m in log.measurements)
+    np.testing.assert_array_equal(rows, np.array(estimate_log(kept, initial_time=start)))

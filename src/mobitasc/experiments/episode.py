@@ -30,6 +30,7 @@ import typing
 
 import tyro
 
+from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator
 from mobitasc.estimation.tracker import EstimatorTracker
 from mobitasc.experiments.metrics import force_metrics, judge_cans
 from mobitasc.experiments.run_table import LOG_COLUMNS, ControlLog, log_table
@@ -54,7 +55,7 @@ ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its en
 BAG = "rosbag"  # the MCAP log's directory in the output directory
 FIGURES = ("forces.png", "velocities.png", "base_path.png")  # what plot_episode writes
 # Everything a run writes into its output directory (and the temporary files of its atomic writes).
-OUTPUT_FILES = ("scenario.yaml", "metrics.json", "log.csv", *FIGURES, BAG)
+OUTPUT_FILES = ("scenario.yaml", SETTINGS_FILE, "metrics.json", "log.csv", *FIGURES, BAG)
 EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
 # Feedback silent for three cycles (two lost in a row and some jitter pass): the robot is stopped.
 FEEDBACK_WATCHDOG_CYCLES = 3.25
@@ -169,6 +170,7 @@ def run_episode(
     try:
         if out is not None:
             save_scenario(scenario, out / "scenario.yaml")
+            write_atomically(out / SETTINGS_FILE, RunEstimator.of(tracker).to_yaml())  # for `mobitasc estimate DIR`
             bag = McapLogWriter(out / BAG)
             control_log.bag = RunLog(bag, description)
             control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
