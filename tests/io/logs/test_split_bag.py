@@ -89,7 +89,7 @@ def test_non_finite_readings_are_written_as_they_are_and_counted(tmp_path):
         log.write_planar_odometry(0.004, (0, 0, math.nan), np.eye(3))
         log.write_tf(0.004, [("world", "base_link", (0, 0, 0), (0, 0, 0, 1))])
         log.write_wheel(0.004, (0, 0, 0), received=0.014)  # a finite reading logged when received
-        log.write_camera(0.004, (0, 0, math.nan), received=0.2)
+        log.write_camera(0.004, (0, 0, math.inf), received=0.2)  # a yaw with no quaternion: NaN
     assert log.non_finite == {"/joint_states": 1, "/imu": 1, "/odom": 1, "/ft": 1, "/tf": 0, "/wheel": 0, "/camera": 1}
     assert log.counts == {"/joint_states": 1, "/imu": 1, "/odom": 1, "/ft": 2, "/tf": 1, "/wheel": 1, "/camera": 1}
     for messages in (_mcap_messages(tmp_path / "run"), _rosbags_messages(tmp_path / "run")):
@@ -100,3 +100,4 @@ def test_non_finite_readings_are_written_as_they_are_and_counted(tmp_path):
         assert by_topic["/imu"][0].angular_velocity.z == math.inf
         assert list(by_topic["/joint_states"][0].position) == [0.1, -math.inf]
         assert math.isnan(by_topic["/odom"][0].pose.pose.orientation.z)
+        assert math.isnan(by_topic["/camera"][0].pose.orientation.z)

@@ -229,7 +229,8 @@ class McapLogWriter:
         """The camera's base pose (x, y, psi) in m and rad in ``frame_id``, captured at t."""
         header = self._header(t, frame_id)
         x, y, psi = self._vec(pose, 3, "camera pose (x, y, psi)")
-        quat = self._quat((0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2)), "PoseStamped.pose.orientation")
+        half = psi / 2 if math.isfinite(psi) else math.nan  # sin(inf) raises; a faulty yaw is written as NaN
+        quat = self._quat((0.0, 0.0, math.sin(half), math.cos(half)), "PoseStamped.pose.orientation")
         self._write("/camera", header, _PoseStamped(header, _Pose(_Point(x, y, 0.0), _Quaternion(*quat))), received)
 
     def write_tf(self, t: float, transforms) -> None:
