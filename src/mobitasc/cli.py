@@ -14,7 +14,10 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("mobitasc.experiments.episode:main", "run the pick-and-place scenario in simulation and write its results"),
     "demo": ("mobitasc.experiments.demo:main", "kinematic demo: the arm holds the TCP over the moving plate"),
-    "estimate": ("mobitasc.experiments.estimate:main", "estimate the base pose from a sensor log, a ROS 2 bag or a run's folder"),
+    "estimate": (
+        "mobitasc.experiments.estimate:main",
+        "estimate the base pose from a sensor log, a ROS 2 bag or a run's folder",
+    ),
     "experiment": ("mobitasc.experiments.estimation:main", "run an experiment (estimation: the paper's Fig. 6)"),
     "campaign": ("mobitasc.experiments.campaign:main", "run many randomized episodes and summarize them"),
     "skill": ("mobitasc.skill.command:main", "check a skill file, or draw its state graph"),
