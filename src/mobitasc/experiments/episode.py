@@ -31,6 +31,7 @@ import typing
 import tyro
 
 from mobitasc.estimation.tracker import EstimatorTracker
+from mobitasc.experiments.bag_topics import run_log
 from mobitasc.experiments.metrics import force_metrics, judge_cans
 from mobitasc.experiments.run_table import LOG_COLUMNS, ControlLog, log_table
 from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
@@ -40,7 +41,6 @@ from mobitasc.io.egm.faults import LinkFaultInjector
 from mobitasc.io.egm.process import EgmRobotProcess
 from mobitasc.io.logs.bag import McapLogWriter
 from mobitasc.io.logs.output_dir import CsvRowLog, OutputDirError, claim_output_dir, write_atomically
-from mobitasc.io.logs.run_log import RunLog
 from mobitasc.io.logs.split_bag import is_bag_file
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
@@ -115,7 +115,12 @@ def claim_output(out: pathlib.Path, force: bool = False) -> None:
 
 
 def run_episode(
-    scenario: Scenario, out: pathlib.Path | None = None, link: str | None = None, *, force: bool = False
+    scenario: Scenario,
+    out: pathlib.Path | None = None,
+    link: str | None = None,
+    *,
+    force: bool = False,
+    stamps: str = "wall",
 ) -> dict:
     """Run one pick-and-place episode; write DIR (metrics.json, log.csv, rosbag/, figures) when ``out`` is given.
 
@@ -126,6 +131,7 @@ def run_episode(
     ``out`` must be a new or empty directory (:func:`claim_output`, OutputDirError before anything
     runs); ``force`` replaces a run's files in one, and nothing else. What is written survives a
     kill at any instant: the bag in closed pieces, log.csv row by row, metrics.json whole or not at all.
+    The bag's stamps are ``stamps``: "wall" (the run clock from the wall-clock time at its start) or "run".
     """
     link = default_link(scenario) if link is None else link
     check_link(scenario, link)
@@ -169,8 +175,8 @@ def run_episode(
     try:
         if out is not None:
             save_scenario(scenario, out / "scenario.yaml")
-            bag = McapLogWriter(out / BAG)
-            control_log.bag = RunLog(bag, description)
+            bag = McapLogWriter(out / BAG, time_offset=time.time() if stamps == "wall" else 0.0)
+            control_log.bag = run_log(bag, description, scenario.sim, None if link == "egm" else robot)
             control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
             control_log.truth = None if link == "egm" else robot.latest
         run(robot, tracker, machine, until, control_log)
@@ -271,6 +277,8 @@ class RunArguments:
     link: typing.Literal["inproc", "egm"] | None = None
     """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP);
     default egm when a link fault (faults.egm_*) is enabled, else inproc."""
+    stamps: typing.Literal["wall", "run"] = "wall"
+    """The bag's stamps: wall-clock time, or the run's clock (from 0 s)."""
     print_config: bool = False
     """Print the resolved scenario (every key, its value, range and meaning) and exit."""
 
@@ -311,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
     try:
-        metrics = run_episode(scenario, out, link=link, force=arguments.force)
+        metrics = run_episode(scenario, out, link=link, force=arguments.force, stamps=arguments.stamps)
     except OutputDirError as error:  # raised before anything runs
         print(f"mobitasc run: {error}", file=sys.stderr)
         return 2

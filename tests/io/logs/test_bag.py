@@ -17,7 +17,21 @@ from mobitasc.io.logs.bag import TOPICS, McapLogWriter
 from mobitasc.io.logs.split_bag import bag_files
 
 NAMES = ["joint_1_l", "joint_2_l", "joint_7_l", "joint_3_l", "joint_4_l", "joint_5_l", "joint_6_l"]
-COUNTS = {"/joint_states": 50, "/imu": 40, "/odom": 7, "/ft": 33, "/tf": 11}
+COUNTS = {
+    "/joint_states": 50,
+    "/imu": 40,
+    "/odom": 7,
+    "/ft": 33,
+    "/tf": 11,
+    "/tf_static": 1,
+    "/robot_description": 1,
+    "/state": 3,
+    "/truth/base_pose": 5,
+    "/truth/wrench": 6,
+    "/truth/cans": 4,
+}
+URDF = '<robot name="r"><link name="world"/></robot>'
+STATES = ["return", "pick_approach", "done"]
 
 
 def _quat_z(psi: float) -> np.ndarray:
@@ -48,6 +62,27 @@ def _write_log(path: Path, time_offset: float = 0.0) -> dict:
                 wrench = rng.normal(size=6)
                 log.write_wrench(t, wrench)
                 written["/ft"].append((t, wrench))
+            if k == 0:
+                log.write_string(t, URDF, topic="/robot_description")
+                log.write_tf(t, [("world", "base_link", [0.0, 0.0, -0.5], [0.0, 0.0, 0.0, 1.0])], static=True)
+                written["/robot_description"].append((t,))
+                written["/tf_static"].append((t,))
+            if k < COUNTS["/state"]:
+                log.write_string(t, STATES[k], topic="/state")
+                written["/state"].append((t, STATES[k]))
+            if k < COUNTS["/truth/base_pose"]:
+                position, psi = rng.normal(size=3), rng.uniform(-3, 3)
+                log.write_pose(t, position, _quat_z(psi), "odom", topic="/truth/base_pose")
+                written["/truth/base_pose"].append((t, position, _quat_z(psi)))
+            if k < COUNTS["/truth/wrench"]:
+                wrench = rng.normal(size=6)
+                log.write_wrench(t, wrench, "plate", topic="/truth/wrench")
+                written["/truth/wrench"].append((t, wrench))
+            if k < COUNTS["/truth/cans"]:
+                centres, radii = rng.normal(size=(2, 3)), rng.uniform(0.02, 0.05, size=2)
+                cylinders = [(i, centres[i], _quat_z(0.1 * i), radii[i], 0.1) for i in range(2)]
+                log.write_cylinders(t, cylinders, "world", topic="/truth/cans", ns="cans", color=(1, 0, 0, 1))
+                written["/truth/cans"].append((t, centres, radii))
             if k < COUNTS["/tf"]:
                 psi = rng.uniform(-3, 3)
                 tr = rng.normal(size=3)
@@ -59,11 +94,33 @@ def _write_log(path: Path, time_offset: float = 0.0) -> dict:
     return written
 
 
-def _check_values(topic: str, msg, expected) -> None:
+def _check_values(topic: str, msg, expected, offset_ns: int = 0) -> None:
     t = expected[0]
-    stamp = (msg.transforms[0] if topic == "/tf" else msg).header.stamp
-    assert stamp.sec + stamp.nanosec * 1e-9 == pytest.approx(t, abs=1e-9)
-    if topic == "/joint_states":
+    if topic in ("/robot_description", "/state"):  # std_msgs/String has no header
+        assert msg.data == (URDF if topic == "/robot_description" else expected[1])
+        return
+    holder = msg.transforms[0] if topic.startswith("/tf") else msg.markers[0] if topic == "/truth/cans" else msg
+    stamp = holder.header.stamp
+    assert stamp.sec * 1_000_000_000 + stamp.nanosec == offset_ns + round(t * 1e9)
+    if topic == "/tf_static":
+        assert (holder.header.frame_id, holder.child_frame_id, holder.transform.translation.z) == (
+            "world",
+            "base_link",
+            -0.5,
+        )
+    elif topic == "/truth/base_pose":
+        p, o = msg.pose.position, msg.pose.orientation
+        assert msg.header.frame_id == "odom" and [p.x, p.y, p.z] == list(expected[1])
+        assert [o.x, o.y, o.z, o.w] == list(expected[2])
+    elif topic == "/truth/cans":
+        assert [(m.ns, m.id, m.type, m.header.frame_id) for m in msg.markers] == [
+            ("cans", i, 3, "world") for i in range(2)
+        ]
+        for marker, centre, radius in zip(msg.markers, expected[1], expected[2], strict=True):
+            assert [marker.pose.position.x, marker.pose.position.y, marker.pose.position.z] == list(centre)
+            assert (marker.scale.x, marker.scale.y, marker.scale.z) == (2 * radius, 2 * radius, 0.1)
+            assert (marker.color.r, marker.color.a) == (1.0, 1.0)
+    elif topic == "/joint_states":
         assert list(msg.name) == NAMES
         assert np.array_equal(msg.position, expected[1]) and np.array_equal(msg.velocity, expected[2])
         assert len(msg.effort) == 0
@@ -71,6 +128,7 @@ def _check_values(topic: str, msg, expected) -> None:
         w, a = expected[1], expected[2]
         assert [msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z] == list(w)
         assert [msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z] == list(a)
+        assert msg.header.frame_id == "imu_link"
         assert msg.orientation_covariance[0] == -1.0  # no orientation, by the ROS convention
         assert np.allclose(np.reshape(msg.angular_velocity_covariance, (3, 3)), np.eye(3) * 1e-4)
     elif topic == "/odom":
@@ -82,7 +140,8 @@ def _check_values(topic: str, msg, expected) -> None:
         assert np.array_equal(full[np.ix_([0, 1, 5], [0, 1, 5])], cov)
         assert msg.twist.twist.linear.x == twist[0] and msg.twist.twist.angular.z == twist[2]
         assert (msg.header.frame_id, msg.child_frame_id) == ("world", "base_link")
-    elif topic == "/ft":
+    elif topic in ("/ft", "/truth/wrench"):
+        assert msg.header.frame_id == "plate"
         w = msg.wrench
         assert [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z] == list(expected[1])
     else:
@@ -141,8 +200,9 @@ def test_reads_back_with_rosbags_as_a_rosbag2_directory(tmp_path):
     assert {t: len(v) for t, v in seen.items()} == COUNTS
     for topic, msgs in seen.items():
         for (timestamp, msg), expected in zip(msgs, written[topic], strict=True):
-            assert timestamp == round((1_700_000_000.0 + expected[0]) * 1e9)
-            _check_values(topic, msg, (expected[0] + 1_700_000_000.0, *expected[1:]))
+            # The offset in whole ns, then the run clock's ns: the offset does not round the run's times.
+            assert timestamp == 1_700_000_000 * 1_000_000_000 + round(expected[0] * 1e9)
+            _check_values(topic, msg, expected, offset_ns=1_700_000_000 * 1_000_000_000)
 
 
 def test_bare_mcap_file_reads_with_rosbags(tmp_path):

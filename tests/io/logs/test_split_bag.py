@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from mobitasc.io.logs.bag import McapLogWriter
+from mobitasc.io.logs.bag import LATCHED, TOPICS, McapLogWriter
 from mobitasc.io.logs.split_bag import bag_files
 
 
@@ -88,8 +88,10 @@ def test_non_finite_readings_are_written_as_they_are_and_counted(tmp_path):
         log.write_joint_state(0.004, ["a", "b"], [0.1, -math.inf])
         log.write_planar_odometry(0.004, (0, 0, math.nan), np.eye(3))
         log.write_tf(0.004, [("world", "base_link", (0, 0, 0), (0, 0, 0, 1))])
-    assert log.non_finite == {"/joint_states": 1, "/imu": 1, "/odom": 1, "/ft": 1, "/tf": 0}
-    assert log.counts == {"/joint_states": 1, "/imu": 1, "/odom": 1, "/ft": 2, "/tf": 1}
+        log.write_tf(0.004, [("world", "base_link", (0, math.nan, 0), (0, 0, 0, 1))])
+    written = {"/joint_states": 1, "/imu": 1, "/odom": 1, "/ft": 2, "/tf": 2}
+    assert log.non_finite == {topic: int(topic in written) for topic in TOPICS}
+    assert log.counts == {topic: written.get(topic, 0) for topic in TOPICS}
     for messages in (_mcap_messages(tmp_path / "run"), _rosbags_messages(tmp_path / "run")):
         by_topic = {}
         for topic, _, message in messages:
@@ -98,3 +100,33 @@ def test_non_finite_readings_are_written_as_they_are_and_counted(tmp_path):
         assert by_topic["/imu"][0].angular_velocity.z == math.inf
         assert list(by_topic["/joint_states"][0].position) == [0.1, -math.inf]
         assert math.isnan(by_topic["/odom"][0].pose.pose.orientation.z)
+
+
+def test_each_file_starts_with_the_latched_topics_and_opens_alone(tmp_path):
+    """/tf_static, /robot_description and /state: their latest message again at each file's start, latched QoS."""
+    with McapLogWriter(tmp_path / "run", split_seconds=1.0) as log:
+        log.write_string(0.0, "<robot/>", topic="/robot_description")
+        log.write_tf(0.0, [("world", "odom", (0, 0, -0.5), (0, 0, 0, 1))], static=True)
+        for k in range(1000):  # 4 s at 4 ms: four files
+            if k % 300 == 0:
+                log.write_string(0.004 * k, f"state {k}", topic="/state")
+            log.write_wrench(0.004 * k, np.full(6, float(k)))
+    files = bag_files(tmp_path / "run")
+    assert len(files) == 4 and log.counts["/tf_static"] == log.counts["/robot_description"] == 4
+    states = []
+    for path in files:
+        with open(path, "rb") as f:  # each file alone
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            first = {}
+            for _, channel, message, decoded in reader.iter_decoded_messages():
+                first.setdefault(channel.topic, (message.log_time, decoded))
+            start = min(t for t, _ in first.values())
+        assert first["/robot_description"] == (start, first["/robot_description"][1])
+        assert first["/robot_description"][1].data == "<robot/>"
+        assert first["/tf_static"][0] == start and first["/tf_static"][1].transforms[0].child_frame_id == "odom"
+        states.append(first["/state"][1].data)
+    assert states == ["state 0", "state 0", "state 300", "state 600"]  # in force at 0, 1, 2, 3 s
+    with AnyReader([tmp_path / "run"]) as reader:
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+    assert all(profile.durability.name == "TRANSIENT_LOCAL" for topic in LATCHED for profile in qos[topic])
+    assert qos["/ft"] == []

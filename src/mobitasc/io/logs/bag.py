@@ -10,14 +10,22 @@ Each ``.mcap`` file alone also opens in Foxglove, the ``mcap`` CLI and ``rosbags
 
 Topics and types::
 
-    /joint_states  sensor_msgs/msg/JointState
-    /imu           sensor_msgs/msg/Imu
-    /odom          nav_msgs/msg/Odometry        (the base estimate, with covariance)
-    /ft            geometry_msgs/msg/WrenchStamped
-    /tf            tf2_msgs/msg/TFMessage
+    /joint_states       sensor_msgs/msg/JointState
+    /imu                sensor_msgs/msg/Imu
+    /odom               nav_msgs/msg/Odometry            (the base estimate, with covariance)
+    /ft                 geometry_msgs/msg/WrenchStamped
+    /tf                 tf2_msgs/msg/TFMessage
+    /tf_static          tf2_msgs/msg/TFMessage           (latched)
+    /robot_description  std_msgs/msg/String              (the URDF, latched)
+    /state              std_msgs/msg/String              (the controller's state, latched)
+    /truth/base_pose    geometry_msgs/msg/PoseStamped    (the simulator's truth, on its own topics)
+    /truth/wrench       geometry_msgs/msg/WrenchStamped
+    /truth/cans         visualization_msgs/msg/MarkerArray
 
+A latched topic's latest message is repeated at the start of every file (each opens alone).
 Times ``t`` are in seconds on the run's clock; ``time_offset`` (s) is added to form the ROS
-stamps and log times (pass ``time.time()`` at the start of a run for wall-clock stamps).
+stamps and log times (pass ``time.time()`` at the start of a run for wall-clock stamps); the
+offset is taken to whole nanoseconds once, so a stamp minus the first keeps the run clock's ns.
 Quaternions are (x, y, z, w), as in ROS. Readings may be non-finite (a faulty sensor's NaN or inf is
 valid in a ROS message, and is what the controller received): they are written as they are and
 counted per topic in ``non_finite``. The writer is a context manager: a run that fails with an
@@ -32,9 +40,10 @@ from pathlib import Path
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
+from mobitasc.io.logs import bag_values
 from mobitasc.io.logs.split_bag import SplitBagWriter
 
-__all__ = ["TOPICS", "McapLogWriter"]
+__all__ = ["LATCHED", "TOPICS", "McapLogWriter"]
 
 TOPICS = {
     "/joint_states": "sensor_msgs/msg/JointState",
@@ -42,7 +51,14 @@ TOPICS = {
     "/odom": "nav_msgs/msg/Odometry",
     "/ft": "geometry_msgs/msg/WrenchStamped",
     "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
+    "/robot_description": "std_msgs/msg/String",
+    "/state": "std_msgs/msg/String",
+    "/truth/base_pose": "geometry_msgs/msg/PoseStamped",
+    "/truth/wrench": "geometry_msgs/msg/WrenchStamped",
+    "/truth/cans": "visualization_msgs/msg/MarkerArray",
 }
+LATCHED = ("/tf_static", "/robot_description", "/state")
 
 _TYPES = get_typestore(Stores.ROS2_HUMBLE)
 _Time = _TYPES.types["builtin_interfaces/msg/Time"]
@@ -62,12 +78,20 @@ _Imu = _TYPES.types["sensor_msgs/msg/Imu"]
 _Odometry = _TYPES.types["nav_msgs/msg/Odometry"]
 _WrenchStamped = _TYPES.types["geometry_msgs/msg/WrenchStamped"]
 _TFMessage = _TYPES.types["tf2_msgs/msg/TFMessage"]
+_String = _TYPES.types["std_msgs/msg/String"]
+_PoseStamped = _TYPES.types["geometry_msgs/msg/PoseStamped"]
+_ColorRGBA = _TYPES.types["std_msgs/msg/ColorRGBA"]
+_Duration = _TYPES.types["builtin_interfaces/msg/Duration"]
+_Marker = _TYPES.types["visualization_msgs/msg/Marker"]
+_MarkerArray = _TYPES.types["visualization_msgs/msg/MarkerArray"]
+_CompressedImage = _TYPES.types["sensor_msgs/msg/CompressedImage"]
+_MeshFile = _TYPES.types["visualization_msgs/msg/MeshFile"]
 
-_PLANAR = (0, 1, 5)  # x, y, yaw rows/columns of a ROS 6x6 (x, y, z, rx, ry, rz) covariance
 _MAX_STAMP_NS = 2**31 * 1_000_000_000  # builtin_interfaces/Time counts seconds in an int32
 SPLIT_SECONDS = 2.0  # s of log time per MCAP file: what a kill can lose, against a file closed per split
 _NO_ORIENTATION = np.array([-1.0] + [0.0] * 8)  # Imu.orientation_covariance[0] = -1: no orientation (ROS rule)
 _EMPTY = np.empty(0)
+_NO_BYTES = np.empty(0, dtype=np.uint8)
 
 
 class McapLogWriter:
@@ -83,7 +107,7 @@ class McapLogWriter:
             raise FileExistsError(f"log directory {self.path} exists and is not empty; a bag needs a fresh one")
         self._bag = SplitBagWriter(self.path, split_seconds)
         self.time_offset = time_offset
-        self.counts = dict.fromkeys(TOPICS, 0)
+        self._offset_ns = round(time_offset * 1e9)
         self.non_finite = dict.fromkeys(TOPICS, 0)  # messages with a NaN or inf value, of counts
         self._closed = False
         self._finite = True  # the message being built has only finite values so far
@@ -116,7 +140,7 @@ class McapLogWriter:
         angular_velocity_covariance=None,
         linear_acceleration_covariance=None,
         orientation_covariance=None,
-        frame_id: str = "base_link",
+        frame_id: str = "imu_link",
     ) -> None:
         """IMU reading; without an orientation, ``orientation_covariance[0] = -1`` marks it absent (ROS rule)."""
         header = self._header(t, frame_id)
@@ -201,27 +225,83 @@ class McapLogWriter:
             child_frame_id=child_frame_id,
         )
 
-    def write_wrench(self, t: float, wrench, frame_id: str = "ft_sensor") -> None:
-        """F/T reading (fx, fy, fz, tx, ty, tz) in N and N m."""
+    def write_wrench(self, t: float, wrench, frame_id: str = "plate", *, topic: str = "/ft") -> None:
+        """F/T reading (fx, fy, fz, tx, ty, tz) in N and N m, about ``frame_id``'s origin in its axes."""
         header = self._header(t, frame_id)
         fx, fy, fz, tx, ty, tz = self._vec(wrench, 6, "WrenchStamped.wrench")
-        self._write("/ft", header, _WrenchStamped(header, _Wrench(_Vector3(fx, fy, fz), _Vector3(tx, ty, tz))))
+        self._write(topic, header, _WrenchStamped(header, _Wrench(_Vector3(fx, fy, fz), _Vector3(tx, ty, tz))))
 
-    def write_tf(self, t: float, transforms) -> None:
-        """Transforms as (parent frame, child frame, translation (3,) m, rotation (x, y, z, w))."""
-        stamp = self._header(t, "").stamp
-        stamped = [
-            _TransformStamped(
-                _Header(stamp, str(parent)),
-                str(child),
-                _Transform(
-                    _Vector3(*self._vec(translation, 3, f"TFMessage.transforms[{i}].translation")),
-                    _Quaternion(*self._quat(rotation, f"TFMessage.transforms[{i}].rotation")),
-                ),
+    def write_pose(self, t: float, position, orientation, frame_id: str, *, topic: str) -> None:
+        """A pose (position m, quaternion (x, y, z, w)) in ``frame_id``."""
+        header = self._header(t, frame_id)
+        pose = _Pose(
+            _Point(*self._vec(position, 3, "PoseStamped.pose.position")),
+            _Quaternion(*self._quat(orientation, "PoseStamped.pose.orientation")),
+        )
+        self._write(topic, header, _PoseStamped(header, pose))
+
+    def write_string(self, t: float, text: str, *, topic: str) -> None:
+        """A std_msgs/String (``/robot_description``, ``/state``)."""
+        self._write(topic, self._header(t, ""), _String(str(text)))
+
+    def write_cylinders(self, t: float, cylinders, frame_id: str, *, topic: str, ns: str, color) -> None:
+        """Cylinder markers, one per (id, centre (3,) m, quaternion (x, y, z, w), radius m, height m).
+
+        Each replaces the one of the same ``ns`` and id (action ADD); ``color`` is (r, g, b, a) in [0, 1]."""
+        header = self._header(t, frame_id)
+        rgba = _ColorRGBA(*self._vec(color, 4, "Marker.color (r, g, b, a)"))
+        markers = []
+        for marker_id, centre, rotation, radius, height in cylinders:
+            pose = _Pose(
+                _Point(*self._vec(centre, 3, f"Marker[{marker_id}].pose.position")),
+                _Quaternion(*self._quat(rotation, f"Marker[{marker_id}].pose.orientation")),
             )
-            for i, (parent, child, translation, rotation) in enumerate(transforms)
+            diameter, height = self._vec((2 * radius, height), 2, f"Marker[{marker_id}].scale")
+            markers.append(
+                _Marker(
+                    header=header,
+                    ns=ns,
+                    id=int(marker_id),
+                    type=_Marker.CYLINDER,
+                    action=_Marker.ADD,
+                    pose=pose,
+                    scale=_Vector3(diameter, diameter, height),
+                    color=rgba,
+                    lifetime=_Duration(0, 0),  # shown until replaced
+                    frame_locked=False,
+                    points=[],
+                    colors=[],
+                    texture_resource="",
+                    texture=_CompressedImage(header, "", _NO_BYTES),
+                    uv_coordinates=[],
+                    text="",
+                    mesh_resource="",
+                    mesh_file=_MeshFile("", _NO_BYTES),
+                    mesh_use_embedded_materials=False,
+                )
+            )
+        self._write(topic, header, _MarkerArray(markers))
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages per topic in the bag (a latched topic's repeats at the file starts included)."""
+        return {topic: self._bag.counts.get(topic, 0) for topic in TOPICS}
+
+    def write_tf(self, t: float, transforms, *, static: bool = False) -> None:
+        """Transforms as (parent frame, child frame, translation (3,) m, rotation (x, y, z, w)).
+
+        ``static``: on ``/tf_static`` (the fixed joints: written once, repeated in each file)."""
+        stamp = self._header(t, "").stamp
+        frames = [(str(parent), str(child)) for parent, child, _, _ in transforms]
+        translations = self._seen(
+            bag_values.vec_rows([tr[2] for tr in transforms], 3, "TFMessage.transforms[{}].translation")
+        )
+        rotations = self._seen(bag_values.quat_rows([tr[3] for tr in transforms], "TFMessage.transforms[{}].rotation"))
+        stamped = [
+            _TransformStamped(_Header(stamp, parent), child, _Transform(_Vector3(*xyz), _Quaternion(*xyzw)))
+            for (parent, child), xyz, xyzw in zip(frames, translations.tolist(), rotations.tolist(), strict=True)
         ]
-        self._write("/tf", _Header(stamp, ""), _TFMessage(stamped))
+        self._write("/tf_static" if static else "/tf", _Header(stamp, ""), _TFMessage(stamped))
 
     # -- lifetime ----------------------------------------------------------------------------
 
@@ -244,7 +324,7 @@ class McapLogWriter:
         if not (isinstance(t, (int, float, np.floating)) and math.isfinite(t)):
             raise ValueError(f"time t = {t!r} must be finite seconds")
         self._finite = True
-        ns = round((t + self.time_offset) * 1e9)
+        ns = self._offset_ns + round(t * 1e9)
         if not 0 <= ns < _MAX_STAMP_NS:
             raise ValueError(
                 f"time t = {t} s (+ time_offset {self.time_offset} s) must be >= 0 for a ROS stamp (and below 2**31 s)"
@@ -256,60 +336,25 @@ class McapLogWriter:
         if self._closed:
             raise RuntimeError(f"log {self.path} is closed")
         ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-        self._bag.write(topic, TOPICS[topic], _TYPES, ns, _TYPES.serialize_cdr(message, TOPICS[topic]))
-        self.counts[topic] += 1
+        data = _TYPES.serialize_cdr(message, TOPICS[topic])
+        self._bag.write(topic, TOPICS[topic], _TYPES, ns, data, latched=topic in LATCHED)
         self.non_finite[topic] += not self._finite
 
     # Every message's values pass through these: a non-finite one marks the message (its header,
     # made first, resets the mark; what a composite writer checks reaches the message it writes).
 
     def _vec(self, values, n: int, name: str) -> np.ndarray:
-        return self._seen(_vec(values, n, name))
+        return self._seen(bag_values.vec(values, n, name))
 
     def _quat(self, values, name: str) -> np.ndarray:
-        return self._seen(_quat(values, name))
+        return self._seen(bag_values.quat(values, name))
 
     def _cov(self, values, n: int, name: str) -> np.ndarray:
-        return self._seen(_cov(values, n, name))
+        return self._seen(bag_values.cov(values, n, name))
 
     def _planar_cov(self, values, name: str) -> np.ndarray:
-        return self._seen(_planar_cov(values, name))
+        return self._seen(bag_values.planar_cov(values, name))
 
     def _seen(self, values: np.ndarray) -> np.ndarray:
         self._finite = self._finite and bool(np.isfinite(values).all())
         return values
-
-
-def _vec(values, n: int, name: str) -> np.ndarray:
-    arr = np.array(values, dtype=np.float64)
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-    return arr
-
-
-def _quat(values, name: str) -> np.ndarray:
-    q = _vec(values, 4, f"{name} (x, y, z, w)")
-    norm = math.sqrt(float(q @ q))
-    if abs(norm - 1.0) > 1e-6:  # a non-finite one (NaN norm) passes: a reading, counted as such
-        raise ValueError(f"{name} (x, y, z, w) must be a unit quaternion, norm {norm}")
-    return q
-
-
-def _cov(values, n: int, name: str) -> np.ndarray:
-    """An n x n covariance as its n*n values, row-major; all zeros (unknown, the ROS rule) when None."""
-    if values is None:
-        return np.zeros(n * n)
-    arr = np.array(values, dtype=np.float64)
-    if arr.shape != (n, n):
-        raise ValueError(f"{name} must have shape ({n}, {n}), got {arr.shape}")
-    return arr.ravel()
-
-
-def _planar_cov(values, name: str) -> np.ndarray:
-    """A 3x3 covariance over (x, y, psi) as the ROS 6x6 over (x, y, z, rx, ry, rz)."""
-    arr = np.asarray(values, dtype=np.float64)
-    if arr.shape != (3, 3):
-        raise ValueError(f"{name} must have shape (3, 3) over (x, y, psi), got {arr.shape}")
-    full = np.zeros((6, 6))
-    full[np.ix_(_PLANAR, _PLANAR)] = arr
-    return full

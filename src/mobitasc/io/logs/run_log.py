@@ -1,78 +1,105 @@
 """The controller's view of a run as ROS 2 topics (:mod:`mobitasc.io.logs.bag`), from the loop's records.
 
-/joint_states: the measured arm joints each control cycle; /imu, /ft: each reading the controller
-received (stamped when captured); /odom: the estimator's base pose and body twist with their
-covariances, whenever the tracker refreshed it (the estimator's rate); /tf at the same rate:
-world -> base_link (the smoothed pose the controller acts on, chi_u) and world -> tcp_l (the
-controller's forward kinematics with that pose). A :class:`~mobitasc.loop.CycleLog`.
+At the start: ``/robot_description`` (the URDF) and ``/tf_static`` (its fixed joints,
+:class:`~mobitasc.io.logs.tf_tree.TfTree`), both repeated at the start of every file.
+Each control cycle: ``/joint_states`` (the measured arm joints) and, from them, the arm's links
+on ``/tf``; ``/imu`` and ``/ft``, each reading the controller received (stamped when captured), in
+the URDF's frames. The IMU reading follows REP-145: the accelerometer's specific force (gravity
+included: +g up at rest) in ``imu_link``, with the sensor configuration's covariances; the planar
+reading (ax, ay, wz) leaves wx = wy = 0 and az = g, the values a base on a level floor has.
+The F/T wrench is about the plate frame's origin (where the sensor's reading is taken), ``plate``.
+``/state``: the controller's state name, whenever it changes.
+
+The base pose has one source, the estimator: whenever the tracker refreshes it (the estimator's
+rate), ``/odom`` (pose and body twist in ``odom`` with their covariances) and, at the same stamp and
+from the same values, the base joints' edges odom -> base_x_link -> base_y_link -> base_link on
+``/tf`` (as robot_localization publishes odom -> base_link beside its odometry). The base joints are
+not measured, so they are not on ``/joint_states``. A :class:`~mobitasc.loop.CycleLog`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
-import pinocchio as pin
 
 from mobitasc.estimation.model import OMEGA, PSI
 from mobitasc.interface import Feedback
 from mobitasc.io.logs.bag import McapLogWriter
+from mobitasc.io.logs.tf_tree import TfTree
 from mobitasc.loop import CycleRecord
 from mobitasc.robots import ARM_JOINTS, BASE_JOINTS
 
+__all__ = ["STANDARD_GRAVITY", "ImuTopic", "RunLog"]
+
 _POSE_BLOCK = np.ix_((0, 1, PSI), (0, 1, PSI))  # (x, y, psi) in the estimator's state
 _RATE_BLOCK = np.ix_((2, 3, OMEGA), (2, 3, OMEGA))  # (vx, vy, omega), world frame
+STANDARD_GRAVITY = 9.80665  # m/s^2
+ODOM, BASE = "odom", "base_link"  # REP-105's frames, the URDF's too
+FT_FRAME = "plate"
 
 
-def _yaw_quaternion(psi: float) -> tuple[float, float, float, float]:
-    return (0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2))
+@dataclasses.dataclass(frozen=True)
+class ImuTopic:
+    """How ``/imu`` is written: its URDF frame, the gravity it adds, its covariances (3x3; None: unknown)."""
+
+    frame_id: str = "imu_link"
+    gravity: float = STANDARD_GRAVITY
+    angular_velocity_covariance: np.ndarray | None = None
+    linear_acceleration_covariance: np.ndarray | None = None
 
 
 class RunLog:
-    def __init__(self, writer: McapLogWriter, description):
+    def __init__(self, writer: McapLogWriter, description, imu: ImuTopic = ImuTopic()):
         self.writer = writer
-        self.model = description.model
-        self.data = self.model.createData()  # its own: the task chains keep state in theirs
-        self.q = description.neutral()
-        self.arm = description.joint_indices(ARM_JOINTS)
-        self.base = description.joint_indices(BASE_JOINTS)
-        self.tcp = description.frame_id("tcp_l")
+        self.imu = imu
+        self.tree = TfTree(description.urdf)
+        self.arm = self.tree.joint_transforms(ARM_JOINTS)
+        self.base = self.tree.joint_transforms(BASE_JOINTS)
+        self._state = None  # the last state written on /state
+        writer.write_string(0.0, description.urdf, topic="/robot_description")
+        writer.write_tf(0.0, self.tree.static_transforms(), static=True)
 
     def feedback(self, feedback: Feedback) -> None:
-        writer = self.writer
+        writer, imu = self.writer, self.imu
         writer.write_joint_state(feedback.time, ARM_JOINTS, feedback.q)
-        self.q[self.arm] = feedback.q
+        writer.write_tf(feedback.time, self.arm(feedback.q))
         for measurement in feedback.measurements:
             if measurement.sensor == "imu":
                 ax, ay, wz = measurement.values
-                writer.write_imu(measurement.t_capture, (0.0, 0.0, wz), (ax, ay, 0.0))
+                writer.write_imu(
+                    measurement.t_capture,
+                    (0.0, 0.0, wz),
+                    (ax, ay, imu.gravity),
+                    angular_velocity_covariance=imu.angular_velocity_covariance,
+                    linear_acceleration_covariance=imu.linear_acceleration_covariance,
+                    frame_id=imu.frame_id,
+                )
             elif measurement.sensor == "ft":
-                writer.write_wrench(measurement.t_capture, measurement.values)
+                writer.write_wrench(measurement.t_capture, measurement.values, FT_FRAME)
 
     def cycle(self, record: CycleRecord, feedback: Feedback) -> None:
+        t = record.time
+        state_name = getattr(record.phase, "value", record.phase)
+        if state_name != self._state:
+            self._state = state_name
+            self.writer.write_string(t, state_name, topic="/state")
         state = record.estimate_state
         if state is None:
             return
-        t = record.time
         c, s = math.cos(state.yaw), math.sin(state.yaw)
         vx, vy = state.velocity
         to_body = np.array(((c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0)))  # world velocity -> body twist
         cov = state.covariance
+        pose = (*state.position, state.yaw)
         self.writer.write_planar_odometry(
             t,
-            (*state.position, state.yaw),
+            pose,
             cov[_POSE_BLOCK],
             (c * vx + s * vy, c * vy - s * vx, state.yaw_rate),
             to_body @ cov[_RATE_BLOCK] @ to_body.T,
+            frame_id=ODOM,
+            child_frame_id=BASE,
         )
-        chi_u = record.chi_u
-        self.q[self.base] = chi_u
-        pin.forwardKinematics(self.model, self.data, self.q)
-        tcp = pin.updateFramePlacement(self.model, self.data, self.tcp)
-        self.writer.write_tf(
-            t,
-            [
-                ("world", "base_link", (chi_u[0], chi_u[1], 0.0), _yaw_quaternion(chi_u[2])),
-                ("world", "tcp_l", tcp.translation, pin.Quaternion(tcp.rotation).coeffs()),
-            ],
-        )
+        self.writer.write_tf(t, self.base(pose))

@@ -10,6 +10,11 @@ open stays in its own staging folder, ``<bag>/<name>_<n>/``, unlisted.
 Each split is written by ``rosbags``' rosbag2 writer into that staging folder (the writer names
 the file after its folder, and records that name in the file's own metadata record), so the file
 moved out as ``<bag>/<name>_<n>.mcap`` is exactly what ``rosbags`` writes and reads.
+
+Each file must open alone (Foxglove, a kept piece of a killed run), so a topic written ``latched``
+(``/tf_static``, ``/robot_description``, the state) is written again at the start of every later
+file with its latest message, as a transient-local publisher hands it to a late subscriber; its
+connection is recorded with that QoS, so ``ros2 bag play`` latches it too.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import re
 from pathlib import Path
 
 import yaml
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from mobitasc.errors import LogFormatError
@@ -27,6 +33,21 @@ __all__ = ["SplitBagWriter", "bag_files", "is_bag_file"]
 
 _ROSBAG2_VERSION = 8  # the oldest format rosbags writes (ROS 2 Jazzy's rosbag2 reads it)
 METADATA = "metadata.yaml"
+# libyaml's loader and dumper where PyYAML has them: a split's close reads and writes the metadata
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+_DEFAULT = QosTime(0, 0)  # rmw's "unspecified" duration
+_LATCHED = Qos(
+    QosHistory.KEEP_LAST,
+    1,
+    QosReliability.RELIABLE,
+    QosDurability.TRANSIENT_LOCAL,
+    _DEFAULT,
+    _DEFAULT,
+    QosLiveliness.AUTOMATIC,
+    _DEFAULT,
+    False,
+)
 
 
 def is_bag_file(bag: Path, name: str) -> bool:
@@ -40,7 +61,7 @@ def bag_files(bag) -> list[Path]:
     """The closed MCAP files of a bag directory, in the order ``metadata.yaml`` lists them."""
     bag = Path(bag)
     try:
-        info = yaml.safe_load((bag / METADATA).read_text())["rosbag2_bagfile_information"]
+        info = yaml.load((bag / METADATA).read_text(), Loader=_LOADER)["rosbag2_bagfile_information"]
         return [bag / name for name in info["relative_file_paths"]]
     except (OSError, yaml.YAMLError, KeyError, TypeError) as error:
         raise LogFormatError(f"{bag / METADATA}: not a rosbag2 metadata file ({error})") from None
@@ -58,23 +79,43 @@ class SplitBagWriter:
         self._writer: Writer | None = None
         self._connections: dict[str, object] = {}
         self._split_start: int | None = None
+        self._latched: dict[str, tuple[str, object, bytes]] = {}  # topic: its latest (msgtype, typestore, data)
+        self.counts: dict[str, int] = {}  # messages per topic in the bag, the repeated latched ones included
 
-    def write(self, topic: str, msgtype: str, typestore, ns: int, data: bytes) -> None:
-        """Log ``data`` at ``ns``; a message ``split_seconds`` after the open file's first one starts the next."""
+    def write(self, topic: str, msgtype: str, typestore, ns: int, data: bytes, *, latched: bool = False) -> None:
+        """Log ``data`` at ``ns``; a message ``split_seconds`` after the open file's first one starts the next.
+
+        ``latched``: the topic's latest message is repeated at the start of each later file."""
         if self._writer is not None and ns - self._split_start >= self.split_ns:
             self._close_split()
         if self._writer is None:
-            self._writer = Writer(
-                self.path / f"{self.path.name}_{self._index}",
-                version=_ROSBAG2_VERSION,
-                storage_plugin=StoragePlugin.MCAP,
-            )
-            self._writer.open()
-            self._connections, self._split_start = {}, ns
+            self._open_split(ns, replace=topic if latched else None)
+        if latched:
+            self._latched[topic] = (msgtype, typestore, data)
+        self._write(topic, msgtype, typestore, ns, data)
+
+    def _open_split(self, ns: int, replace: str | None) -> None:
+        """The next file, starting with the latched topics' latest messages (but ``replace``'s, about to be written)."""
+        self._writer = Writer(
+            self.path / f"{self.path.name}_{self._index}",
+            version=_ROSBAG2_VERSION,
+            storage_plugin=StoragePlugin.MCAP,
+        )
+        self._writer.open()
+        self._connections, self._split_start = {}, ns
+        for topic, (msgtype, typestore, data) in self._latched.items():
+            if topic != replace:
+                self._write(topic, msgtype, typestore, ns, data)
+
+    def _write(self, topic: str, msgtype: str, typestore, ns: int, data: bytes) -> None:
         connection = self._connections.get(topic)
         if connection is None:  # added on a topic's first message in each file, as rosbag2 does
-            connection = self._connections[topic] = self._writer.add_connection(topic, msgtype, typestore=typestore)
+            qos = (_LATCHED,) if topic in self._latched else ()
+            connection = self._connections[topic] = self._writer.add_connection(
+                topic, msgtype, typestore=typestore, offered_qos_profiles=qos
+            )
         self._writer.write(connection, ns, data)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def close(self) -> None:
         """Close the open split; a bag with no message still gets a ``metadata.yaml`` (listing no file)."""
@@ -91,7 +132,7 @@ class SplitBagWriter:
         with open(staging / name, "rb") as finished:  # on disk before the metadata names it
             os.fsync(finished.fileno())
         os.replace(staging / name, self.path / name)
-        info = yaml.safe_load((staging / METADATA).read_text())["rosbag2_bagfile_information"]
+        info = yaml.load((staging / METADATA).read_text(), Loader=_LOADER)["rosbag2_bagfile_information"]
         (staging / METADATA).unlink()
         staging.rmdir()
         self._closed_files.append(info)
@@ -130,7 +171,7 @@ class SplitBagWriter:
         }
         temporary = self.path / (METADATA + ".tmp")
         with open(temporary, "w") as handle:
-            yaml.safe_dump({"rosbag2_bagfile_information": information}, handle, sort_keys=False)
+            yaml.dump({"rosbag2_bagfile_information": information}, handle, Dumper=_DUMPER, sort_keys=False)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(temporary, self.path / METADATA)
