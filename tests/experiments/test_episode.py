@@ -25,7 +25,7 @@ ONE_CAN = ["cans.count=1", "time_limit=40"]
 SHORT = ["cans.count=1", "time_limit=5"]  # up to the transport: every topic has messages
 
 
-def _read_back(out, topics=TOPICS) -> tuple[dict, dict]:
+def _read_back(out) -> tuple[dict, dict]:
     """Messages per topic in the run's bag, read with the mcap reader (decoded) and with rosbags, each file in time order."""
     messages, read = [], []
     for path in bag_files(out / BAG):
@@ -37,7 +37,7 @@ def _read_back(out, topics=TOPICS) -> tuple[dict, dict]:
         assert [t for _, t in listing] == sorted(t for _, t in listing)
         messages += listing
     with AnyReader([out / BAG]) as reader:
-        assert {c.topic: c.msgtype for c in reader.connections} == topics
+        assert all(c.msgtype == TOPICS[c.topic] for c in reader.connections)
         read = [(connection.topic, t) for connection, t, _ in reader.messages()]
     assert read == messages  # the same messages in the same order
     return dict(Counter(topic for topic, _ in messages)), dict(Counter(topic for topic, _ in read))
@@ -54,8 +54,10 @@ def test_a_run_logs_every_topic_and_the_log_reads_back(tmp_path):
     assert counts["/joint_states"] == cycles  # one per control cycle
     assert abs(counts["/ft"] - cycles) <= 1  # a reading each cycle (none before the first)
     assert abs(counts["/imu"] - metrics["sim_time_s"] * 100) <= 2  # 100 Hz
-    # The estimate from the first camera frame on, at the estimator's 100 Hz, with a pose per /tf.
-    assert 0.7 * metrics["sim_time_s"] * 100 < counts["/odom"] == counts["/tf"] <= metrics["sim_time_s"] * 100 + 1
+    # The estimate from the first camera frame on, at the estimator's 100 Hz, its base edges on /tf
+    # beside the arm's of every cycle.
+    assert 0.7 * metrics["sim_time_s"] * 100 < counts["/odom"] <= metrics["sim_time_s"] * 100 + 1
+    assert counts["/tf"] == cycles + counts["/odom"]
 
 
 @pytest.mark.episode
@@ -71,7 +73,8 @@ def test_the_odometry_carries_the_estimate_and_its_covariance(tmp_path):
     assert np.hypot(last.pose.pose.position.x - truth["base_x"], last.pose.pose.position.y - truth["base_y"]) < 0.01
     cov = np.reshape(last.pose.covariance, (6, 6))
     assert np.all(np.diag(cov)[[0, 1, 5]] > 0) and np.all(np.diag(cov)[[2, 3, 4]] == 0)
-    assert [x.child_frame_id for x in tf[-1].transforms] == ["base_link", "tcp_l"]
+    base_edges = [m for m in tf if m.transforms[0].child_frame_id == "base_x_link"]
+    assert len(base_edges) == len(odometry) and base_edges[-1].transforms[-1].child_frame_id == "base_link"
 
 
 @pytest.mark.episode
@@ -125,7 +128,8 @@ def test_the_egm_link_places_the_can_as_the_in_process_run_does(one_can_both_lin
     log = np.genfromtxt(out / "log.csv", delimiter=",", names=True)
     assert not np.isnan(log["true_fz"]).any()  # every cycle the controller saw has its truth
     by_mcap, by_rosbags = _read_back(out)
-    assert by_mcap == by_rosbags == egm["mcap_messages"]
+    # The truth stays in the robot's process: the controller's topics only.
+    assert by_mcap == by_rosbags == {t: n for t, n in egm["mcap_messages"].items() if not t.startswith("/truth/")}
 
 
 @pytest.mark.episode
