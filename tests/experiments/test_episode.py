@@ -55,9 +55,9 @@ def test_a_run_logs_every_topic_and_the_log_reads_back(tmp_path):
     assert abs(counts["/ft"] - cycles) <= 1  # a reading each cycle (none before the first)
     assert abs(counts["/imu"] - metrics["sim_time_s"] * 100) <= 2  # 100 Hz
     # The estimate from the first camera frame on, at the estimator's 100 Hz, its base edges on /tf
-    # beside the arm's of every cycle.
+    # beside the arm's, also at 100 Hz (from the start).
     assert 0.7 * metrics["sim_time_s"] * 100 < counts["/odom"] <= metrics["sim_time_s"] * 100 + 1
-    assert counts["/tf"] == cycles + counts["/odom"]
+    assert abs(counts["/tf"] - counts["/odom"] - metrics["sim_time_s"] * 100) <= 2
 
 
 @pytest.mark.episode

@@ -123,11 +123,17 @@ def test_fk_from_the_joint_states_matches_tf_through_the_arm_to_the_tcp(run):
     robot = _description(messages)
     data = robot.model.createData()
     arm = robot.joint_indices(ARM_JOINTS)
-    states = messages["/joint_states"]
-    checked = 0
-    for _, state in states[:: max(1, len(states) // 40)]:  # 40 cycles through the run
+    states = {_ns(state.header.stamp): state for _, state in messages["/joint_states"]}
+    arm_stamps = [
+        _ns(msg.transforms[0].header.stamp)
+        for _, msg in messages["/tf"]
+        if msg.transforms[0].child_frame_id == "link_1_l"
+    ]
+    # The arm's links at 100 Hz, each at a joint state's stamp: 2 in 5 cycles of 4 ms.
+    assert 0.3 * len(states) < len(arm_stamps) < 0.5 * len(states)
+    for stamp in arm_stamps[:: max(1, len(arm_stamps) // 40)]:  # 40 through the run
+        state = states[stamp]
         assert list(state.name) == list(ARM_JOINTS)
-        stamp = _ns(state.header.stamp)
         path, _ = _chain(_tree(run, stamp), "tcp_l")
         assert path[: path.index("yumi_body") + 1] == ["tcp_l", "tool_l", *reversed(ARM_LINKS), "yumi_body"]
         assert path[-1] == "world"
@@ -139,8 +145,7 @@ def test_fk_from_the_joint_states_matches_tf_through_the_arm_to_the_tcp(run):
             expected = data.oMf[robot.frame_id(frame)]
             assert np.allclose(pose.translation, expected.translation, atol=1e-9), frame
             assert np.allclose(pose.rotation, expected.rotation, atol=1e-9), frame
-        checked += 1
-    assert checked >= 40 and len({tuple(s.position) for _, s in states}) > 100  # the arm moved
+    assert len({tuple(s.position) for s in states.values()}) > 100  # the arm moved
 
 
 @pytest.mark.episode

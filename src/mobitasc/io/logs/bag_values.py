@@ -67,7 +67,8 @@ def vec_rows(values, n: int, name: str) -> np.ndarray:
 def quat_rows(values, name: str) -> np.ndarray:
     """A sequence of unit quaternions (x, y, z, w) as an (m, 4) array (see :func:`quat`)."""
     arr = vec_rows(values, 4, name + " (x, y, z, w)")
-    bad = np.flatnonzero(np.abs(np.sqrt(np.sum(arr * arr, axis=1)) - 1.0) > 1e-6)  # NaN norms pass, as in quat
-    if bad.size:
-        quat(arr[bad[0]], name.format(bad[0]))
+    bad = np.abs(np.sqrt(np.einsum("ij,ij->i", arr, arr)) - 1.0) > 1e-6  # NaN norms pass, as in quat
+    if bad.any():
+        first = int(np.argmax(bad))
+        quat(arr[first], name.format(first))
     return arr

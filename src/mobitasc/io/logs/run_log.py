@@ -2,8 +2,9 @@
 
 At the start: ``/robot_description`` (the URDF) and ``/tf_static`` (its fixed joints,
 :class:`~mobitasc.io.logs.tf_tree.TfTree`), both repeated at the start of every file.
-Each control cycle: ``/joint_states`` (the measured arm joints) and, from them, the arm's links
-on ``/tf``; ``/imu`` and ``/ft``, each reading the controller received (stamped when captured), in
+Each control cycle: ``/joint_states`` (the measured arm joints), and once every ``tf_period``
+(on the run clock's grid) the arm's links from them on ``/tf``, at the joint state's stamp: a
+TF message costs four joint states, and a viewer interpolates between them; ``/imu`` and ``/ft``, each reading the controller received (stamped when captured), in
 the URDF's frames. The IMU reading follows REP-145: the accelerometer's specific force (gravity
 included: +g up at rest) in ``imu_link``, with the sensor configuration's covariances; the planar
 reading (ax, ay, wz) leaves wx = wy = 0 and az = g, the values a base on a level floor has.
@@ -31,11 +32,12 @@ from mobitasc.io.logs.tf_tree import TfTree
 from mobitasc.loop import CycleRecord
 from mobitasc.robots import ARM_JOINTS, BASE_JOINTS
 
-__all__ = ["STANDARD_GRAVITY", "ImuTopic", "RunLog"]
+__all__ = ["STANDARD_GRAVITY", "TF_PERIOD", "ImuTopic", "RunLog"]
 
 _POSE_BLOCK = np.ix_((0, 1, PSI), (0, 1, PSI))  # (x, y, psi) in the estimator's state
 _RATE_BLOCK = np.ix_((2, 3, OMEGA), (2, 3, OMEGA))  # (vx, vy, omega), world frame
 STANDARD_GRAVITY = 9.80665  # m/s^2
+TF_PERIOD = 0.01  # s: the arm's /tf at the estimator's rate (100 Hz), as the base's
 ODOM, BASE = "odom", "base_link"  # REP-105's frames, the URDF's too
 FT_FRAME = "plate"
 
@@ -51,9 +53,11 @@ class ImuTopic:
 
 
 class RunLog:
-    def __init__(self, writer: McapLogWriter, description, imu: ImuTopic = ImuTopic()):
+    def __init__(self, writer: McapLogWriter, description, imu: ImuTopic = ImuTopic(), tf_period: float = TF_PERIOD):
         self.writer = writer
         self.imu = imu
+        self.tf_period = tf_period  # 0: every cycle
+        self._tf_slot = None  # the last tf_period (its index on the run clock) the arm's /tf was written in
         self.tree = TfTree(description.urdf)
         self.arm = self.tree.joint_transforms(ARM_JOINTS)
         self.base = self.tree.joint_transforms(BASE_JOINTS)
@@ -64,7 +68,10 @@ class RunLog:
     def feedback(self, feedback: Feedback) -> None:
         writer, imu = self.writer, self.imu
         writer.write_joint_state(feedback.time, ARM_JOINTS, feedback.q)
-        writer.write_tf(feedback.time, self.arm(feedback.q))
+        slot = math.floor(feedback.time / self.tf_period + 1e-9) if self.tf_period > 0 else feedback.time
+        if slot != self._tf_slot:
+            self._tf_slot = slot
+            writer.write_tf(feedback.time, self.arm(feedback.q))
         for measurement in feedback.measurements:
             if measurement.sensor == "imu":
                 ax, ay, wz = measurement.values

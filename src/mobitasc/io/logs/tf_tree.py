@@ -9,8 +9,8 @@ a its unit axis in the joint frame, a joint at position q is the transform
     revolute:   R = R_o Rot(a, q),  t = t_o
     prismatic:  R = R_o,            t = t_o + R_o a q
 
-Rotations are quaternions (x, y, z, w) as in ROS; the moving joints are computed together, as
-arrays, since the log writes every arm joint each control cycle. An edge is
+Rotations are quaternions (x, y, z, w) as in ROS, in plain floats: for the seven arm joints
+numpy's per-call cost would be most of the time. An edge is
 (parent link, child link, translation (3,), rotation (4,)), what
 :meth:`~mobitasc.io.logs.bag.McapLogWriter.write_tf` takes.
 """
@@ -18,6 +18,7 @@ arrays, since the log writes every arm joint each control cycle. An edge is
 from __future__ import annotations
 
 import dataclasses
+import math
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -30,38 +31,30 @@ MOVING = ("revolute", "continuous", "prismatic")
 KINDS = ("fixed", *MOVING)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (numpy's cross costs more than the arithmetic on 3-vectors)."""
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+def quaternion_multiply(p, q) -> tuple[float, float, float, float]:
+    """p q for quaternions (x, y, z, w): the rotation q, then p."""
+    px, py, pz, pw = p
+    qx, qy, qz, qw = q
+    return (
+        pw * qx + qw * px + py * qz - pz * qy,
+        pw * qy + qw * py + pz * qx - px * qz,
+        pw * qz + qw * pz + px * qy - py * qx,
+        pw * qw - px * qx - py * qy - pz * qz,
+    )
 
 
-def quaternion_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """p q for quaternions (..., 4) as (x, y, z, w): the rotation q, then p."""
-    pv, pw = p[..., :3], p[..., 3:]
-    qv, qw = q[..., :3], q[..., 3:]
-    vector = pw * qv + qw * pv + _cross(pv, qv)
-    scalar = pw * qw - (pv[..., :1] * qv[..., :1] + pv[..., 1:2] * qv[..., 1:2] + pv[..., 2:] * qv[..., 2:])
-    return np.concatenate([vector, scalar], axis=-1)
+def quaternion_rotate(q, v) -> tuple[float, float, float]:
+    """q v q*: the vector v rotated by the unit quaternion q (x, y, z, w)."""
+    x, y, z, _ = quaternion_multiply(quaternion_multiply(q, (*v, 0.0)), (-q[0], -q[1], -q[2], q[3]))
+    return (x, y, z)
 
 
-def quaternion_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """q v q*: the vectors v (..., 3) rotated by the unit quaternions q (..., 4)."""
-    u, w = q[..., :3], q[..., 3:]
-    uv = _cross(u, v)
-    return v + 2.0 * (w * uv + _cross(u, uv))
-
-
-def rpy_quaternion(roll: float, pitch: float, yaw: float) -> np.ndarray:
+def rpy_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """The URDF's roll-pitch-yaw (about the fixed x, y, z axes, in that order) as a quaternion."""
-
-    def about(axis: int, angle: float) -> np.ndarray:
-        q = np.zeros(4)
-        q[axis], q[3] = np.sin(angle / 2), np.cos(angle / 2)
-        return q
-
-    return quaternion_multiply(about(2, yaw), quaternion_multiply(about(1, pitch), about(0, roll)))
+    qx = (math.sin(roll / 2), 0.0, 0.0, math.cos(roll / 2))
+    qy = (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2))
+    qz = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+    return quaternion_multiply(qz, quaternion_multiply(qy, qx))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,14 +63,14 @@ class TreeJoint:
     kind: str  # one of KINDS
     parent: str
     child: str
-    translation: np.ndarray  # (3,) m, the origin's
-    rotation: np.ndarray  # (4,) (x, y, z, w), the origin's
-    axis: np.ndarray  # (3,) unit, in the joint frame
+    translation: tuple[float, float, float]  # m, the origin's
+    rotation: tuple[float, float, float, float]  # (x, y, z, w), the origin's
+    axis: tuple[float, float, float]  # unit, in the joint frame
 
 
-def _floats(element, attribute: str, default: str) -> np.ndarray:
+def _floats(element, attribute: str, default: str) -> tuple[float, ...]:
     text = default if element is None else element.get(attribute, default)
-    return np.array([float(v) for v in text.split()], dtype=float)
+    return tuple(float(v) for v in text.split())
 
 
 class TfTree:
@@ -103,7 +96,7 @@ class TfTree:
                 element.find("child").get("link"),
                 _floats(origin, "xyz", "0 0 0"),
                 rpy_quaternion(*_floats(origin, "rpy", "0 0 0")),
-                axis / np.linalg.norm(axis),
+                tuple(a / math.hypot(*axis) for a in axis),
             )
         self.parent_joint = {joint.child: joint for joint in self.joints.values()}
 
@@ -130,17 +123,20 @@ class JointTransforms:
     """The edges of a list of moving joints at given positions (see the module's formulas)."""
 
     def __init__(self, joints: list[TreeJoint]):
-        self.frames = [(j.parent, j.child) for j in joints]
-        self.translation = np.array([j.translation for j in joints]).reshape(-1, 3)
-        self.rotation = np.array([j.rotation for j in joints]).reshape(-1, 4)
-        self.axis = np.array([j.axis for j in joints]).reshape(-1, 3)
-        self.revolute = np.array([j.kind != "prismatic" for j in joints])[:, None]
-        self.slide = quaternion_rotate(self.rotation, self.axis)  # R_o a: a prismatic joint's direction
+        self.joints = joints
+        # a prismatic joint's direction in its parent, R_o a
+        self.slides = [quaternion_rotate(j.rotation, j.axis) if j.kind == "prismatic" else None for j in joints]
 
     def __call__(self, q) -> list[tuple]:
-        q = np.asarray(q, dtype=float)[:, None]
-        half = np.where(self.revolute, q / 2, 0.0)
-        motion = np.concatenate([self.axis * np.sin(half), np.cos(half)], axis=1)
-        rotation = quaternion_multiply(self.rotation, motion)
-        translation = self.translation + np.where(self.revolute, 0.0, self.slide * q)
-        return [(parent, child, translation[i], rotation[i]) for i, (parent, child) in enumerate(self.frames)]
+        edges = []
+        for joint, slide, position in zip(self.joints, self.slides, np.asarray(q, dtype=float).tolist(), strict=True):
+            if slide is None:  # revolute: R_o Rot(a, q)
+                s, c = math.sin(position / 2), math.cos(position / 2)
+                ax, ay, az = joint.axis
+                rotation = quaternion_multiply(joint.rotation, (ax * s, ay * s, az * s, c))
+                translation = joint.translation
+            else:  # prismatic: t_o + R_o a q
+                rotation = joint.rotation
+                translation = tuple(t + d * position for t, d in zip(joint.translation, slide, strict=True))
+            edges.append((joint.parent, joint.child, translation, rotation))
+        return edges
