@@ -1,7 +1,9 @@
+import itertools
 import json
 import pathlib
 import subprocess
 import sys
+import tomllib
 
 import pytest
 
@@ -51,7 +53,7 @@ def _bad_scenarios(tmp_path):
 COMMAND_LINES = {
     "run": lambda scenario, out: ["run", str(scenario), "--out", str(out)],
     "campaign": lambda scenario, out: ["campaign", str(scenario), "--episodes", "1", "--out", str(out)],
-    "experiment": lambda scenario, out: ["experiment", "estimation", "--scenario", str(scenario), "--out", str(out)],
+    "experiment": lambda scenario, out: ["experiment", "estimation", str(scenario), "--out", str(out)],
 }
 
 
@@ -82,7 +84,7 @@ def test_an_unusable_scenario_file_is_one_line_naming_it(command, kind, tmp_path
     ],
 )
 def test_a_wrong_typed_override_is_one_line_naming_the_key(command, override, message, tmp_path, capsys):
-    argv = [arg for arg in COMMAND_LINES[command]("x", tmp_path / "out") if arg not in ("x", "--scenario")]
+    argv = [arg for arg in COMMAND_LINES[command]("x", tmp_path / "out") if arg != "x"]
     line = _one_line_error(capsys, [*argv, "--set", override])
     assert message in line
 
@@ -114,3 +116,49 @@ def test_experiment_names_an_out_it_cannot_write(tmp_path, capsys):
     line = _one_line_error(capsys, ["experiment", "estimation", "--out", str(blocker / "run")])
     assert f"out {str(blocker / 'run')!r}: cannot write there: Not a directory" in line
     assert blocker.read_text() == "mine\n"
+
+
+def test_version_is_the_packages_and_python_m_mobitasc_runs_the_command():
+    version = tomllib.loads((pathlib.Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]["version"]
+    for command in (["-m", "mobitasc", "--version"], ["-m", "mobitasc.cli", "--version"]):
+        result = subprocess.run([sys.executable, *command], capture_output=True, text=True, check=True)
+        assert result.stdout == f"mobitasc {version}\n"
+    result = subprocess.run([sys.executable, "-m", "mobitasc", "fly"], capture_output=True, text=True)
+    assert result.returncode == 2 and "unknown command 'fly'" in result.stderr
+
+
+def _help(capsys, argv) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*argv, "--help"])
+    assert exit_info.value.code == 0
+    return " ".join(capsys.readouterr().out.replace("│", " ").split())  # tyro's boxes, unwrapped
+
+
+@pytest.mark.parametrize("command", ["run", "demo", "estimate", "experiment estimation", "campaign"])
+def test_every_commands_help_names_it_and_says_nothing_twice(command, capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
+    text = _help(capsys, command.split())
+    assert text.startswith(f"usage: mobitasc {command} [-h] [OPTIONS]")
+    assert "(repeatable) (repeatable)" not in text and "{None}" not in text
+    assert "-q, --quiet" in text and ("-v, --verbose" in text or command == "estimate")
+    words = text.split()  # but the metavars (upper case) of a tuple: FLOAT FLOAT FLOAT
+    assert not [a for a, b in itertools.pairwise(words) if a.lower() == b.lower() and a.isalpha() and not a.isupper()]
+
+
+@pytest.mark.parametrize("command", ["run", "experiment estimation", "campaign"])
+def test_the_scenario_and_set_are_the_same_in_every_command(command, capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
+    text = _help(capsys, command.split())
+    assert text.startswith(f"usage: mobitasc {command} [-h] [OPTIONS] [SCENARIO.yaml]")
+    assert "--set KEY.PATH=VALUE Override a scenario value, e.g. --set camera.delay=0.3;" in text
+    assert "(repeatable)" in text
+
+
+def test_experiment_without_a_name_says_which_there_are(capsys):
+    assert cli.main(["experiment"]) == 2
+    assert capsys.readouterr().err == (
+        "mobitasc experiment: name the experiment to run; usage: mobitasc experiment NAME [ARGS...]; NAME: estimation\n"
+    )
+    assert cli.main(["experiment", "--help"]) == 0
+    assert "NAME: estimation" in capsys.readouterr().out
+    assert "exit codes: 0 done" in (cli.main([]), capsys.readouterr().out)[1]

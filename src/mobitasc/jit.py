@@ -15,10 +15,12 @@ compiled. The tests compare the two on the same inputs.
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from numba import njit
+from numba.core import event
 
 JIT_ENABLED = os.environ.get("MOBITASC_NO_JIT", "").strip().lower() not in ("1", "true", "yes", "on")
 
@@ -31,3 +33,26 @@ def compiled(function: Callable) -> Callable:
 def choose(kernel: Callable, definition: Callable) -> Callable:
     """The kernel, or with MOBITASC_NO_JIT=1 the numpy definition it must agree with."""
     return kernel if JIT_ENABLED else definition
+
+
+class _FirstCompile(event.Listener):
+    """Calls ``notify`` once, when numba starts compiling: a kernel had no machine code in the cache."""
+
+    def __init__(self, notify: Callable[[], None]):
+        self._tell, self.told = notify, False
+
+    def on_start(self, _event) -> None:
+        if not self.told:
+            self.told = True
+            self._tell()
+
+    def on_end(self, _event) -> None:
+        pass
+
+
+@contextlib.contextmanager
+def compile_notice(notify: Callable[[], None]) -> Iterator[None]:
+    """Within the block, call ``notify()`` before the first kernel compiles (a cache hit compiles
+    nothing, so a warm install is never told)."""
+    with event.install_listener("numba:compile", _FirstCompile(notify)):
+        yield

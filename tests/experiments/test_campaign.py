@@ -376,7 +376,7 @@ def test_pick_and_place_campaign_end_to_end(tmp_path, capsys):
     worst = summary["worst_episodes"][0]
     rerun = summary["rerun"].replace("SEED", str(worst["seed"])).split()
     assert rerun[:2] == ["mobitasc", "run"]
-    assert cli.main([*rerun[1:], "--out", str(tmp_path / "rerun")]) == 0
+    assert cli.main([*rerun[1:], "--out", str(tmp_path / "rerun")]) == (0 if records[worst["index"]]["success"] else 1)
     again = json.loads((tmp_path / "rerun" / "metrics.json").read_text())
     assert comparable([plain({**again, "index": worst["index"]})]) == comparable([records[worst["index"]]])
 

@@ -142,7 +142,7 @@ def test_a_dead_robot_process_ends_the_run_with_what_it_has(tmp_path, monkeypatc
 
     monkeypatch.setattr(EgmRobotProcess, "exchange", killing)
     rc = cli.main(["run", "--link", "egm", "--set", "cans.count=1", "--set", "time_limit=40", "--out", str(tmp_path)])
-    assert rc == 1
+    assert rc == 3  # the link lost
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["aborted"] and metrics["outcome"].startswith("link lost: no fresh EgmRobot")
     assert "the robot process exited with code -9" in metrics["outcome"]
@@ -187,7 +187,7 @@ def test_non_finite_readings_are_logged_and_counted_not_a_crash(tmp_path):
     ]
     rc = cli.main(["run", *(a for o in overrides for a in ("--set", o)), "--out", str(tmp_path)])
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert rc == 0 and not metrics["outcome"].startswith("crash") and not metrics["aborted"]
+    assert metrics["outcome"] == "time limit" and rc == 1 and not metrics["aborted"]  # no crash
     by_mcap, by_rosbags = _read_back(tmp_path)
     assert by_mcap == by_rosbags == metrics["mcap_messages"]
     wrenches = _bag_values(tmp_path, "/ft")
@@ -261,11 +261,11 @@ def test_a_non_empty_output_directory_is_refused_untouched(tmp_path, capsys):
 
 @pytest.mark.episode
 def test_force_replaces_a_runs_files_and_keeps_the_rest(tmp_path, capsys):
-    assert _run_into(tmp_path) == 0
+    assert _run_into(tmp_path) == 1  # the time limit, before the can is placed
     first = json.loads((tmp_path / "metrics.json").read_text())
     (tmp_path / "notes.txt").write_text("mine")
     (tmp_path / "metrics.json").write_text("{}")
-    assert _run_into(tmp_path, "--force") == 0
+    assert _run_into(tmp_path, "--force") == 1
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert json.loads((tmp_path / "metrics.json").read_text())["cans"] == first["cans"]  # the same seed again
     # What a run writes is all it writes: the list --force replaces is complete.

@@ -139,7 +139,7 @@ def test_a_state_that_outlasts_its_timeout_is_reported():
 
 
 def test_run_command_and_a_bad_override(tmp_path, capsys):
-    assert cli.main(["run", "--set", "cans.count=1", "--set", "time_limit=2", "--out", str(tmp_path)]) == 0
+    assert cli.main(["run", "--set", "cans.count=1", "--set", "time_limit=2", "--out", str(tmp_path)]) == 1
     assert "placed 0 of 1 cans; outcome: time limit" in capsys.readouterr().out
     assert cli.main(["run", "--set", "camera.dely=0.3"]) == 2
     assert "sim.camera.dely: unknown key 'dely'" in capsys.readouterr().err

@@ -63,6 +63,8 @@ from typing import Annotated, Literal
 import numpy as np
 import tyro
 
+from mobitasc.experiments import arguments as common
+from mobitasc.experiments import exit_codes
 from mobitasc.experiments.campaign_summary import format_summary, plot_summary, summarize
 from mobitasc.experiments.campaign_workers import (
     EPISODES,
@@ -77,6 +79,7 @@ from mobitasc.experiments.campaign_workers import (
     read_manifest,
     resolve_episode,
 )
+from mobitasc.experiments.console import command_console
 from mobitasc.experiments.scenario import (
     Scenario,
     ScenarioError,
@@ -308,42 +311,50 @@ def run_campaign(
 class CampaignArgs:
     """Run many randomized episodes of a scenario and summarize them."""
 
-    scenario: Annotated[pathlib.Path | None, tyro.conf.Positional] = None
-    """Scenario YAML file (default: the shipped default; with --resume: DIR/scenario.yaml)."""
-    episodes: int = 100
+    scenario: Annotated[
+        common.ScenarioFile,
+        tyro.conf.arg(help_behavior_hint="(default: the shipped default.yaml; with --resume: DIR/scenario.yaml)"),
+    ] = None
+    episodes: Annotated[int, tyro.conf.arg(metavar="N")] = 100
     """Number of episodes (indices 0 .. N-1)."""
-    workers: int | None = None
+    workers: Annotated[int | None, tyro.conf.arg(metavar="K", help_behavior_hint="")] = None
     """Parallel episodes (default: this machine's CPUs; with --address, the cluster's)."""
     backend: Literal["local", "ray"] = "local"
     """local: a process pool on this machine; ray: Ray tasks (pip install 'mobitasc[ray]')."""
-    address: str | None = None
+    address: Annotated[str | None, tyro.conf.arg(metavar="ADDRESS", help_behavior_hint="")] = None
     """Ray cluster to join (e.g. auto or ray://host:10001); a local Ray starts without it."""
-    overrides: Annotated[list[str], tyro.conf.arg(name="set"), tyro.conf.UseAppendAction] = dataclasses.field(
-        default_factory=list
-    )
-    """Scenario override key.path=value (repeat --set for several)."""
-    seed: int | None = None
-    """Root of the episodes' seeds (default: the scenario's seed)."""
-    out: pathlib.Path | None = None
+    overrides: common.Overrides = ()
+    seed: common.Seed = None
+    """Root of the episodes' seeds."""
+    out: common.OutDir = None
     """Output directory (default runs/campaign-<time>)."""
     resume: bool = False
     """Continue the campaign in --out: run only the episodes not yet in episodes.jsonl."""
-    episode: str | None = None
-    """Episode function: a shipped one (pick_and_place, the default) or module:function. --resume runs
-    the saved one if it is shipped; any other only when --episode names it again."""
+    episode: Annotated[str | None, tyro.conf.arg(metavar="NAME", help_behavior_hint="")] = None
+    """Episode function: a shipped one (pick_and_place, the default) or module:function; --resume reruns a shipped one."""
     worst: int = 10
     """How many of the worst episodes the summary lists."""
-    faults: str | None = None
-    """Fault kinds the episodes cycle through: all, or some of them comma-separated (default: none;
-    with --resume: the saved ones)."""
+    faults: Annotated[str | None, tyro.conf.arg(metavar="KINDS", help_behavior_hint="")] = None
+    """Fault kinds the episodes cycle through: all, or some comma-separated (default: none; --resume: the saved)."""
     logs: bool = False
     """Write each episode's output folder (its bag, log.csv, metrics.json) to DIR/episodes/<index>/."""
-    progress: bool = True
-    """Show a progress bar on stderr."""
+    progress: Annotated[bool, tyro.conf.arg(help_behavior_hint="")] = True
+    """Show no progress bar on stderr."""
+    verbose: common.Verbose = False
+    quiet: common.Quiet = False
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = tyro.cli(CampaignArgs, args=argv, prog="mobitasc campaign")
+    args = tyro.cli(CampaignArgs, args=argv, prog="mobitasc campaign", config=common.FLAGS)
+    with command_console("mobitasc campaign", args.verbose, args.quiet):
+        code, summary, out = _campaign_command(args)
+    if code == 0 and not args.quiet:
+        print(format_summary(summary, out))
+    return code
+
+
+def _campaign_command(args: CampaignArgs) -> tuple[int, dict | None, pathlib.Path | None]:
+    """Run the command's campaign: (exit code, summary, output directory)."""
     try:
         if args.resume and args.out is None:
             raise CampaignError("resume: name the campaign to continue with --out DIR")
@@ -382,22 +393,21 @@ def main(argv: list[str] | None = None) -> int:
             address=args.address,
             root_seed=args.seed,
             resume=args.resume,
-            progress=args.progress,
+            progress=args.progress and not args.quiet,
             worst=args.worst,
             faults=faults,
             logs=args.logs,
         )
     except (CampaignError, ScenarioError) as error:
         print(f"mobitasc campaign: {error}", file=sys.stderr)
-        return 2
+        return exit_codes.BAD_INPUT, None, None
     except KeyboardInterrupt:
         print(
             "mobitasc campaign: interrupted; the finished episodes are in episodes.jsonl, --resume runs the rest",
             file=sys.stderr,
         )
-        return 130
-    print(format_summary(summary, out))
-    return 0
+        return exit_codes.INTERRUPTED, None, None
+    return exit_codes.OK, summary, out
 
 
 if __name__ == "__main__":

@@ -17,11 +17,14 @@ import math
 import pathlib
 import sys
 import time
+import typing
 
 import numpy as np
 import tyro
 
 from mobitasc import loop
+from mobitasc.experiments import arguments as common
+from mobitasc.experiments.console import command_console
 from mobitasc.interface import Command, Feedback, RobotInterface
 from mobitasc.robots import load_arrangement
 from mobitasc.strategy.hold import HoldTask
@@ -36,22 +39,24 @@ BASE_CENTER = np.array([0.42, 0.22, 0.0])
 class DemoConfig:
     """Kinematic demo of a moving base with the arm holding the TCP above the plate corner."""
 
-    out: pathlib.Path | None = None
+    out: common.OutDir = None
     """Output directory (default runs/demo-<time>)."""
-    seed: int = 0
+    seed: common.SeedOf0 = 0
     """Seed of the base path's phase and speed variation."""
     duration: float = 12.0
     """Simulated time, s."""
     arrangement: str = "arm_fixed"
     """arm_fixed (paper) or arm_on_base (base driven as an uncertainty coordinate)."""
-    feedforward: bool = True
-    """Use B chi_u_dot (turn off to see the lag it removes)."""
+    feedforward: typing.Annotated[bool, tyro.conf.arg(help_behavior_hint="")] = True
+    """Leave out the feed-forward B chi_u_dot, to see the lag it removes."""
     dt: float = 0.004
     """Control period, s."""
     hold: tuple[float, float, float] = (0.10, 0.10, 0.15)
     """TCP position held in the plate-corner frame f1, m."""
     settle_time: float = 2.0
     """Time excluded from the tracking metrics while the arm first reaches the hold pose, s."""
+    verbose: common.Verbose = False
+    quiet: common.Quiet = False
 
     def __post_init__(self):
         if not (math.isfinite(self.duration) and self.duration > self.settle_time):
@@ -193,8 +198,11 @@ def plot(rows: np.ndarray, path: pathlib.Path, config: DemoConfig) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    config = tyro.cli(DemoConfig, args=argv, prog="mobitasc run")
-    metrics = run(config)
+    config = tyro.cli(DemoConfig, args=argv, prog="mobitasc demo", config=common.FLAGS)
+    with command_console("mobitasc demo", config.verbose, config.quiet):
+        metrics = run(config)
+    if config.quiet:
+        return 0
     print(f"{'metric':<22} value")
     for key in ("arrangement", "feedforward", "tcp_error_rms_mm", "tcp_error_max_mm", "base_speed_max_m_s", "cycle_us"):
         value = metrics[key]

@@ -24,14 +24,17 @@ import functools
 import json
 import logging
 import pathlib
-import sys
 import time
 import typing
 
 import tyro
 
 from mobitasc.estimation.tracker import EstimatorTracker
+from mobitasc.experiments import arguments as common
+from mobitasc.experiments import exit_codes
+from mobitasc.experiments.console import command_console
 from mobitasc.experiments.metrics import force_metrics, judge_cans
+from mobitasc.experiments.progress import Observed, ProgressLine
 from mobitasc.experiments.run_table import LOG_COLUMNS, ControlLog, log_table
 from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
 from mobitasc.experiments.sim_truth import TruthRecorder
@@ -50,7 +53,7 @@ from mobitasc.strategy.pick_place import CanRecord, PickAndPlace
 log = logging.getLogger(__name__)
 
 LINKS = ("inproc", "egm")
-ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its end
+ABORTED = ("crash", "link lost", exit_codes.INTERRUPTED_OUTCOME)  # outcomes of a run that stopped before its end
 BAG = "rosbag"  # the MCAP log's directory in the output directory
 FIGURES = ("forces.png", "velocities.png", "base_path.png")  # what plot_episode writes
 # Everything a run writes into its output directory (and the temporary files of its atomic writes).
@@ -115,7 +118,12 @@ def claim_output(out: pathlib.Path, force: bool = False) -> None:
 
 
 def run_episode(
-    scenario: Scenario, out: pathlib.Path | None = None, link: str | None = None, *, force: bool = False
+    scenario: Scenario,
+    out: pathlib.Path | None = None,
+    link: str | None = None,
+    *,
+    force: bool = False,
+    observer: ProgressLine | None = None,
 ) -> dict:
     """Run one pick-and-place episode; write DIR (metrics.json, log.csv, rosbag/, figures) when ``out`` is given.
 
@@ -126,6 +134,8 @@ def run_episode(
     ``out`` must be a new or empty directory (:func:`claim_output`, OutputDirError before anything
     runs); ``force`` replaces a run's files in one, and nothing else. What is written survives a
     kill at any instant: the bag in closed pieces, log.csv row by row, metrics.json whole or not at all.
+    Ctrl-C ends the loop like a crash: what ran is written, then EpisodeInterrupted is raised.
+    ``observer`` sees every cycle's record after the log (the progress line).
     """
     link = default_link(scenario) if link is None else link
     check_link(scenario, link)
@@ -173,8 +183,10 @@ def run_episode(
             control_log.bag = RunLog(bag, description)
             control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
             control_log.truth = None if link == "egm" else robot.latest
-        run(robot, tracker, machine, until, control_log)
+        run(robot, tracker, machine, until, control_log if observer is None else Observed(control_log, observer))
         outcome = machine.outcome if machine.finished else "time limit"
+    except KeyboardInterrupt:
+        outcome = exit_codes.INTERRUPTED_OUTCOME
     except Exception as error:  # a crash or a lost link still leaves its log and metrics behind
         if link == "egm" and isinstance(error, (ConnectionError, TimeoutError)):
             log.error("EGM link lost: %s", error)
@@ -247,6 +259,8 @@ def run_episode(
             from mobitasc.experiments.figures import plot_episode
 
             plot_episode(table, LOG_COLUMNS, machine.transitions, scenario.strategy, out)
+    if outcome.startswith(exit_codes.INTERRUPTED_OUTCOME):
+        raise exit_codes.EpisodeInterrupted(metrics)
     return metrics
 
 
@@ -257,22 +271,23 @@ def run_episode(
 class RunArguments:
     """Run the pick-and-place scenario in the simulated world and write its results."""
 
-    scenario: tyro.conf.Positional[pathlib.Path | None] = None
-    """Scenario file (YAML); the shipped default when omitted."""
-    seed: int | None = None
-    """Episode seed (overrides the scenario's)."""
-    set: typing.Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
-    """Override a scenario value, key.path=value (repeatable), e.g. --set camera.delay=0.3."""
-    out: pathlib.Path | None = None
+    scenario: common.ScenarioFile = None
+    seed: common.Seed = None
+    """Episode seed."""
+    set: common.Overrides = ()
+    out: common.OutDir = None
     """Output directory (default runs/run-<time>-seed<N>); it must be new or empty unless --force."""
     force: bool = False
-    """Write into a directory that is not empty: a run's files there (scenario.yaml, metrics.json, log.csv,
-    the figures, rosbag/) are replaced, anything else is kept."""
-    link: typing.Literal["inproc", "egm"] | None = None
-    """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP);
-    default egm when a link fault (faults.egm_*) is enabled, else inproc."""
+    """Write into a directory that is not empty: a run's own files there are replaced, anything else is kept."""
+    link: typing.Annotated[
+        typing.Literal["inproc", "egm"] | None,
+        tyro.conf.arg(metavar="{inproc,egm}", help_behavior_hint="(default: egm with a link fault, else inproc)"),
+    ] = None
+    """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP)."""
     print_config: bool = False
     """Print the resolved scenario (every key, its value, range and meaning) and exit."""
+    verbose: common.Verbose = False
+    quiet: common.Quiet = False
 
 
 def print_summary(metrics: dict) -> None:
@@ -298,23 +313,33 @@ def print_summary(metrics: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    arguments = tyro.cli(RunArguments, args=argv, prog="mobitasc run")
-    try:
-        scenario = load_scenario(arguments.scenario, arguments.set, seed=arguments.seed)
-        link = default_link(scenario) if arguments.link is None else arguments.link
-        check_link(scenario, link)
-    except ScenarioError as error:
-        print(f"mobitasc run: {error}", file=sys.stderr)
-        return 2
-    if arguments.print_config:
-        print(format_scenario(scenario), end="")
-        return 0
-    out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
-    try:
-        metrics = run_episode(scenario, out, link=link, force=arguments.force)
-    except OutputDirError as error:  # raised before anything runs
-        print(f"mobitasc run: {error}", file=sys.stderr)
-        return 2
-    print_summary(metrics)
-    print(f"results in {out}")
-    return 1 if metrics["aborted"] else 0
+    arguments = tyro.cli(RunArguments, args=argv, prog="mobitasc run", config=common.FLAGS)
+    with command_console("mobitasc run", arguments.verbose, arguments.quiet) as console:
+        try:
+            scenario = load_scenario(arguments.scenario, arguments.set, seed=arguments.seed)
+            link = default_link(scenario) if arguments.link is None else arguments.link
+            check_link(scenario, link)
+        except ScenarioError as error:
+            console.line(str(error))
+            return exit_codes.BAD_INPUT
+        if arguments.print_config:
+            print(format_scenario(scenario), end="")
+            return exit_codes.OK
+        out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
+        progress = ProgressLine(console, scenario.time_limit, scenario.sim.scene.cans.count)
+        console.status(progress.text(0.0))
+        try:
+            metrics = run_episode(scenario, out, link=link, force=arguments.force, observer=progress)
+        except OutputDirError as error:  # raised before anything runs
+            console.line(str(error))
+            return exit_codes.BAD_INPUT
+        except exit_codes.EpisodeInterrupted as interrupted:
+            metrics = interrupted.metrics
+        except KeyboardInterrupt:  # before the loop began, or while the figures were drawn
+            console.line(f"interrupted; what was written is in {out}")
+            return exit_codes.INTERRUPTED
+        console.clear()
+        if not arguments.quiet:
+            print_summary(metrics)
+            print(f"results in {out}")
+        return exit_codes.episode_exit_code(metrics)

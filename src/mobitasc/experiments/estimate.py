@@ -16,6 +16,7 @@ import tyro
 
 from mobitasc.estimation.config import ConfigError, EstimatorConfig
 from mobitasc.estimation.filter import EstimatorStats, estimate_log
+from mobitasc.experiments import arguments as common
 from mobitasc.io.logs.sensor_log import LogFormatError, read_log, write_estimates
 
 
@@ -23,16 +24,19 @@ from mobitasc.io.logs.sensor_log import LogFormatError, read_log, write_estimate
 class EstimateArgs:
     """Estimate the base pose from a recorded sensor log."""
 
-    log: Annotated[pathlib.Path, tyro.conf.Positional]
+    log: Annotated[pathlib.Path, tyro.conf.Positional, tyro.conf.arg(metavar="LOG.csv")]
     """LOG.csv with header sensor,t_capture,t_arrival,a,b,c, rows in arrival order."""
-    out: pathlib.Path
+    out: Annotated[pathlib.Path, tyro.conf.arg(metavar="EST.csv")]
     """Where to write EST.csv (t,x,y,psi,vx,vy,wz,sx,sy,spsi)."""
     method: Literal["replay", "al1", "apply-as-current", "ignore-camera", "oracle"] = "replay"
     """How late camera frames are fused (oracle: every measurement taken at its capture time)."""
-    config: pathlib.Path | None = None
+    config: Annotated[pathlib.Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="")] = None
     """YAML file with estimator noise keys (see mobitasc.estimation.config); defaults otherwise."""
-    initial_pose: tuple[float, float, float] | None = None
+    initial_pose: Annotated[
+        tuple[float, float, float] | None, tyro.conf.arg(metavar="X Y PSI", help_behavior_hint="")
+    ] = None
     """Initial (x, y, psi) in m and rad at the first capture time; default: the first camera frame."""
+    quiet: common.Quiet = False
 
 
 def _file_problem(what: str, path: pathlib.Path, error: Exception) -> str:
@@ -45,7 +49,7 @@ def _file_problem(what: str, path: pathlib.Path, error: Exception) -> str:
 
 
 def main(argv: list[str]) -> int:
-    args = tyro.cli(EstimateArgs, args=argv, prog="mobitasc estimate")
+    args = tyro.cli(EstimateArgs, args=argv, prog="mobitasc estimate", config=common.FLAGS)
     try:
         config = EstimatorConfig.from_yaml(args.config) if args.config is not None else EstimatorConfig()
     except (ConfigError, OSError, UnicodeDecodeError) as error:
@@ -63,6 +67,8 @@ def main(argv: list[str]) -> int:
     except OSError as error:
         print(f"mobitasc estimate: {_file_problem('out', args.out, error)}", file=sys.stderr)
         return 2
+    if args.quiet:
+        return 0
     rejected = {reason: count for reason, count in stats.rejected.items() if count}
     print(
         f"mobitasc estimate: {len(measurements)} measurements, {len(rows)} estimates -> {args.out}; "

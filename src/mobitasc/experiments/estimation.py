@@ -27,7 +27,6 @@ import json
 import math
 import pathlib
 import sys
-from typing import Annotated
 
 import numpy as np
 import tyro
@@ -35,6 +34,9 @@ import tyro
 from mobitasc import loop
 from mobitasc.estimation import OOSM_METHODS
 from mobitasc.estimation.tracker import EstimatorTracker
+from mobitasc.experiments import arguments as common
+from mobitasc.experiments import exit_codes
+from mobitasc.experiments.console import command_console
 from mobitasc.experiments.scenario import (
     Scenario,
     ScenarioError,
@@ -84,13 +86,11 @@ SCENARIO_DEFAULTS = (
 class EstimationArgs:
     """The estimation experiment (paper Fig. 6): TCP-to-corner error per estimator method."""
 
-    seed: int = 0
+    scenario: common.ScenarioFile = None
+    seed: common.SeedOf0 = 0
     """Episode seed: the same base path and sensor noise for every method."""
-    set: Annotated[list[list[str]], tyro.conf.UseAppendAction] = dataclasses.field(default_factory=list)
-    """Scenario overrides key.path=value (e.g. camera.delay=0.3, sim.shuttle.speed=0.15); repeatable."""
-    scenario: pathlib.Path | None = None
-    """Scenario file (default: the shipped default.yaml), under the experiment's defaults and --set."""
-    out: pathlib.Path | None = None
+    set: common.Overrides = ()
+    out: common.OutDir = None
     """Output directory (default runs/estimation-<time>)."""
     duration: float = 24.0
     """Simulated time per method, s."""
@@ -100,6 +100,8 @@ class EstimationArgs:
     """TCP position held in the plate-corner frame f1, m: over the corner, 12 cm above it."""
     log_every: int = 5
     """Control cycles between logged samples (5: 50 Hz at the 4 ms cycle)."""
+    verbose: common.Verbose = False
+    quiet: common.Quiet = False
 
     def __post_init__(self):
         if not (math.isfinite(self.duration) and 1.0 <= self.duration <= 600.0):
@@ -113,9 +115,6 @@ class EstimationArgs:
             raise ScenarioError(f"hold: {self.hold!r} must be finite with z in [0.03, 0.3] m (clear of the plate)")
         if not 1 <= self.log_every <= 250:
             raise ScenarioError(f"log_every: {self.log_every!r} must be in [1, 250] cycles")
-
-    def overrides(self) -> list[str]:
-        return [item for group in self.set for item in group]
 
 
 # Columns of one method's sample table (and of log.csv after the method's name).
@@ -235,7 +234,7 @@ def method_metrics(run: MethodRun) -> dict:
 
 
 def run(args: EstimationArgs) -> dict:
-    scenario = load_scenario(args.scenario, [*SCENARIO_DEFAULTS, *args.overrides()], seed=args.seed)
+    scenario = load_scenario(args.scenario, [*SCENARIO_DEFAULTS, *args.set], seed=args.seed)
     if scenario.sim.path != "shuttle":
         raise ScenarioError(
             f"path: {scenario.sim.path!r}; the estimation experiment scores the constant-velocity cruises "
@@ -336,22 +335,29 @@ def plot(runs: list[MethodRun], path: ShuttlePath, file: pathlib.Path, metrics: 
     plt.close(fig)
 
 
+EXPERIMENTS = {"estimation": EstimationArgs}
+USAGE = "usage: mobitasc experiment NAME [ARGS...]; NAME: " + ", ".join(EXPERIMENTS)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    experiments = {"estimation": EstimationArgs}
     if argv and argv[0] in ("-h", "--help"):
-        print("usage: mobitasc experiment estimation [--seed N] [--set key.path=value ...] [--out DIR]")
-        return 0
-    if not argv or argv[0] not in experiments:
-        given = repr(argv[0]) if argv else "none"
-        print(f"mobitasc experiment: unknown experiment {given}; allowed: {', '.join(experiments)}", file=sys.stderr)
-        return 2
-    try:
-        args = tyro.cli(EstimationArgs, args=argv[1:], prog="mobitasc experiment estimation")
-        metrics = run(args)
-    except ScenarioError as error:
-        print(f"mobitasc experiment estimation: {error}", file=sys.stderr)
-        return 2
+        print(f"{USAGE}\n'mobitasc experiment NAME --help' describes its arguments.")
+        return exit_codes.OK
+    if not argv or argv[0] not in EXPERIMENTS:
+        given = f"unknown experiment {argv[0]!r}" if argv else "name the experiment to run"
+        print(f"mobitasc experiment: {given}; {USAGE}", file=sys.stderr)
+        return exit_codes.BAD_INPUT
+    prog = f"mobitasc experiment {argv[0]}"
+    args = tyro.cli(EXPERIMENTS[argv[0]], args=argv[1:], prog=prog, config=common.FLAGS)  # exits 2 on bad input
+    with command_console(prog, args.verbose, args.quiet) as console:
+        try:
+            metrics = run(args)
+        except ScenarioError as error:
+            console.line(str(error))
+            return exit_codes.BAD_INPUT
+    if args.quiet:
+        return exit_codes.OK
     print(f"{'method':<18} {'rms mm':>8} {'max mm':>8} {'base pos rms mm':>16} {'base vel rms mm/s':>18}")
     for method, values in metrics["methods"].items():
         print(
@@ -362,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         f"camera delay {1000 * metrics['camera_delay_s']:.0f} ms, {metrics['cruise_samples']} cruise samples per method"
     )
     print(f"results in {metrics['out']}")
-    return 0
+    return exit_codes.OK
 
 
 if __name__ == "__main__":

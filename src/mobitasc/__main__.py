@@ -1,0 +1,7 @@
+"""``python -m mobitasc``: the ``mobitasc`` command."""
+
+import sys
+
+from mobitasc.cli import main
+
+sys.exit(main())
