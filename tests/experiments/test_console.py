@@ -2,9 +2,13 @@
 
 import io
 import logging
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
+import pytest
 from numba import njit
 
 from mobitasc.experiments.console import Console, command_console
@@ -31,7 +35,7 @@ def test_a_repeated_warning_is_shown_once_prefixed_and_counted(capsys):
     assert lines == [
         "mobitasc run: warning: control loop missed its deadline by 1.00 ms: sending zero velocity",
         "mobitasc run: warning: EGM send failed: [Errno 111] Connection refused",
-        "mobitasc run: 20 more like 'control loop missed its deadline by 1.00 ms: sending zero velocity' (21 in all)",
+        "mobitasc run: warning: 20 more like 'control loop missed its deadline by 1.00 ms: sending zero velocity' (21 in all)",
     ]
 
 
@@ -105,3 +109,15 @@ def test_off_a_terminal_the_status_line_is_not_drawn_and_lines_are_plain():
     console.status("t 1.0")
     console.line("warning: x")  # above the status line, which is drawn again below it
     assert console.stream.getvalue() == "\r\033[Kt 1.0\r\033[Kmobitasc run: warning: x\nt 1.0"
+
+
+@pytest.mark.episode
+def test_a_command_says_when_it_compiles_the_kernels_and_only_then(tmp_path):
+    # An empty numba cache of its own: a fresh install's first run.
+    environment = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    notices = []
+    for out in ("first", "second"):
+        command = [sys.executable, "-m", "mobitasc", "demo", "--duration", "3", "--out", str(tmp_path / out)]
+        result = subprocess.run(command, capture_output=True, text=True, env=environment, check=True)
+        notices.append(result.stderr.splitlines())
+    assert notices == [["mobitasc demo: compiling kernels (first run only)"], []]

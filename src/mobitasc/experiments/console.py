@@ -22,7 +22,7 @@ from typing import TextIO
 
 from mobitasc.jit import compile_notice
 
-COMPILING = "compiling kernels (first run only, about 20 s)"
+COMPILING = "compiling kernels (first run only)"
 _CLEAR_LINE = "\r\033[K"
 _NUMBER = re.compile(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?")
 
@@ -84,7 +84,7 @@ class CountingHandler(logging.Handler):
         super().__init__(level)
         self.console = console
         self.total = 0  # warnings, repeats included
-        self._kinds: dict[tuple[str, str], list] = {}  # (logger, text without numbers) -> [first text, count]
+        self._kinds: dict[tuple[str, str], list] = {}  # (logger, text without numbers) -> [level, first text, count]
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
@@ -93,11 +93,12 @@ class CountingHandler(logging.Handler):
                 text += "\n" + logging.Formatter().formatException(record.exc_info)
             if record.levelno >= logging.WARNING:
                 self.total += record.levelno < logging.ERROR
-                kind = self._kinds.setdefault((record.name, _NUMBER.sub("#", text)), [text, 0])
-                kind[1] += 1
-                if kind[1] > 1:
+                level = "error" if record.levelno >= logging.ERROR else "warning"
+                kind = self._kinds.setdefault((record.name, _NUMBER.sub("#", text)), [level, text, 0])
+                kind[2] += 1
+                if kind[2] > 1:
                     return
-                text = f"{'error' if record.levelno >= logging.ERROR else 'warning'}: {text}"
+                text = f"{level}: {text}"
             self.console.line(text)
         except Exception:
             self.handleError(record)
@@ -105,7 +106,9 @@ class CountingHandler(logging.Handler):
     def repeats(self) -> list[str]:
         """One line per warning or error that came more than once: how many more, after the first."""
         return [
-            f"{count - 1} more like {first!r} ({count} in all)" for first, count in self._kinds.values() if count > 1
+            f"{level}: {count - 1} more like {first!r} ({count} in all)"
+            for level, first, count in self._kinds.values()
+            if count > 1
         ]
 
 
