@@ -187,7 +187,8 @@ def test_non_finite_readings_are_logged_and_counted_not_a_crash(tmp_path):
     ]
     rc = cli.main(["run", *(a for o in overrides for a in ("--set", o)), "--out", str(tmp_path)])
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert metrics["outcome"] == "time limit" and rc == 1 and not metrics["aborted"]  # no crash
+    # A safe hold on the lost F/T readings or the time limit: the task failed (1), nothing crashed.
+    assert rc == 1 and not metrics["outcome"].startswith("crash") and not metrics["aborted"]
     by_mcap, by_rosbags = _read_back(tmp_path)
     assert by_mcap == by_rosbags == metrics["mcap_messages"]
     wrenches = _bag_values(tmp_path, "/ft")

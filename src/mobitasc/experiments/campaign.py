@@ -347,14 +347,10 @@ class CampaignArgs:
 def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(CampaignArgs, args=argv, prog="mobitasc campaign", config=common.FLAGS)
     with command_console("mobitasc campaign", args.verbose, args.quiet):
-        code, summary, out = _campaign_command(args)
-    if code == 0 and not args.quiet:
-        print(format_summary(summary, out))
-    return code
+        return _campaign(args)
 
 
-def _campaign_command(args: CampaignArgs) -> tuple[int, dict | None, pathlib.Path | None]:
-    """Run the command's campaign: (exit code, summary, output directory)."""
+def _campaign(args: CampaignArgs) -> int:
     try:
         if args.resume and args.out is None:
             raise CampaignError("resume: name the campaign to continue with --out DIR")
@@ -400,14 +396,16 @@ def _campaign_command(args: CampaignArgs) -> tuple[int, dict | None, pathlib.Pat
         )
     except (CampaignError, ScenarioError) as error:
         print(f"mobitasc campaign: {error}", file=sys.stderr)
-        return exit_codes.BAD_INPUT, None, None
+        return exit_codes.BAD_INPUT
     except KeyboardInterrupt:
         print(
             "mobitasc campaign: interrupted; the finished episodes are in episodes.jsonl, --resume runs the rest",
             file=sys.stderr,
         )
-        return exit_codes.INTERRUPTED, None, None
-    return exit_codes.OK, summary, out
+        return exit_codes.INTERRUPTED
+    if not args.quiet:
+        print(format_summary(summary, out))
+    return exit_codes.OK
 
 
 if __name__ == "__main__":
