@@ -121,3 +121,11 @@ def test_a_command_says_when_it_compiles_the_kernels_and_only_then(tmp_path):
         result = subprocess.run(command, capture_output=True, text=True, env=environment, check=True)
         notices.append(result.stderr.splitlines())
     assert notices == [["mobitasc demo: compiling kernels (first run only)"], []]
+
+
+def test_quiet_draws_no_status_line_even_on_a_terminal(monkeypatch):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    with command_console("mobitasc run") as console:
+        assert console.live
+    with command_console("mobitasc run", quiet=True) as console:
+        assert not console.live

@@ -115,7 +115,7 @@ class CountingHandler(logging.Handler):
 @contextlib.contextmanager
 def command_console(prog: str, verbose: bool = False, quiet: bool = False) -> Iterator[Console]:
     """The library's log to stderr for the duration of a command, at its verbosity; see the module."""
-    console = Console(prog)
+    console = Console(prog, live=False if quiet else None)  # -q: no status line either
     level = logging.ERROR if quiet else logging.INFO if verbose else logging.WARNING
     console.handler = CountingHandler(console, level)
     logger = logging.getLogger("mobitasc")
