@@ -44,7 +44,7 @@ def test_every_can_placed_exits_0(tmp_path, capsys):
 
 @pytest.mark.episode
 def test_an_interrupt_in_the_loop_writes_what_ran_and_exits_130(tmp_path, monkeypatch, capsys):
-    decide, calls = episode.PickAndPlace.decide, []
+    decide, calls = episode.Skill.decide, []
 
     def interrupted(self, feedback, base):
         calls.append(1)
@@ -52,7 +52,7 @@ def test_an_interrupt_in_the_loop_writes_what_ran_and_exits_130(tmp_path, monkey
             raise KeyboardInterrupt
         return decide(self, feedback, base)
 
-    monkeypatch.setattr(episode.PickAndPlace, "decide", interrupted)
+    monkeypatch.setattr(episode.Skill, "decide", interrupted)
     assert cli.main(["run", *ONE_CAN, "--out", str(tmp_path)]) == 130
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["outcome"] == "interrupted" and metrics["aborted"] and not metrics["success"]

@@ -1,7 +1,7 @@
 """One pick-and-place episode: the strategy against a robot, its log, metrics and figures; the command.
 
 The loop is the same for every robot: :func:`mobitasc.loop.run` (feedback -> estimator tracker ->
-:class:`~mobitasc.strategy.pick_place.PickAndPlace` -> task controller -> command), its records
+:class:`~mobitasc.skill.Skill`, the scenario's skill file -> task controller -> command), its records
 logged here. In the simulated world the truth (true forces, the base's true pose, the cans) is read
 only for the log and the metrics, never by the strategy: :class:`TruthRecorder` wraps the simulated
 robot and keeps it. The robot runs in this process (``link="inproc"``, as fast as it computes) or,
@@ -29,6 +29,7 @@ import typing
 
 import tyro
 
+from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator
 from mobitasc.estimation.tracker import EstimatorTracker
 from mobitasc.experiments import arguments as common
 from mobitasc.experiments import exit_codes
@@ -47,8 +48,9 @@ from mobitasc.io.logs.run_log import RunLog
 from mobitasc.io.logs.split_bag import is_bag_file
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
+from mobitasc.skill import Skill, SkillError, load_skill
+from mobitasc.skill.context import ItemRecord
 from mobitasc.strategy.knowledge import WorldKnowledge
-from mobitasc.strategy.pick_place import CanRecord, PickAndPlace
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +59,7 @@ ABORTED = ("crash", "link lost", exit_codes.INTERRUPTED_OUTCOME)  # outcomes of 
 BAG = "rosbag"  # the MCAP log's directory in the output directory
 FIGURES = ("forces.png", "velocities.png", "base_path.png")  # what plot_episode writes
 # Everything a run writes into its output directory (and the temporary files of its atomic writes).
-OUTPUT_FILES = ("scenario.yaml", "metrics.json", "log.csv", *FIGURES, BAG)
+OUTPUT_FILES = ("scenario.yaml", SETTINGS_FILE, "metrics.json", "log.csv", *FIGURES, BAG)
 EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
 # Feedback silent for three cycles (two lost in a row and some jitter pass): the robot is stopped.
 FEEDBACK_WATCHDOG_CYCLES = 3.25
@@ -97,7 +99,7 @@ def check_link(scenario: Scenario, link: str) -> None:
         )
 
 
-def _unjudged(records: list[CanRecord]) -> list[dict]:
+def _unjudged(records: list[ItemRecord]) -> list[dict]:
     """The cans as the controller knows them, when the simulator's truth never came back."""
     return [{"can": record.index, "placed": None, "failure": record.failure} for record in records]
 
@@ -157,7 +159,9 @@ def run_episode(
         robot = TruthRecorder(scenario)
         description = robot.world.robot
     try:
-        machine = PickAndPlace(scenario.strategy, knowledge_of(scenario.sim.scene), description, period)
+        machine = Skill(
+            load_skill(scenario.skill), description, scenario.strategy, knowledge_of(scenario.sim.scene), period
+        )
         tracker = EstimatorTracker(
             scenario.estimator, scenario.estimator_method, period, scenario.strategy.pose_smoothing
         )
@@ -165,7 +169,7 @@ def run_episode(
         if link == "egm":
             robot.finish()
         raise
-    control_log = ControlLog(round(scenario.time_limit / period) + 2, None, period)
+    control_log = ControlLog(round(scenario.time_limit / period) + 2, None, period, machine.state_names)
     outcome, finished_at, bag = "time limit", None, None
 
     def until(record: CycleRecord, feedback: Feedback) -> bool:
@@ -179,6 +183,7 @@ def run_episode(
     try:
         if out is not None:
             save_scenario(scenario, out / "scenario.yaml")
+            write_atomically(out / SETTINGS_FILE, RunEstimator.of(tracker).to_yaml())  # for `mobitasc estimate DIR`
             bag = McapLogWriter(out / BAG)
             control_log.bag = RunLog(bag, description)
             control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
@@ -221,20 +226,22 @@ def run_episode(
         }
         extra["watchdog_fires"] = ending.link_stats.watchdog_fires
     table = log_table(control_log.rows[: control_log.count], truth, period)
+    expect = machine.expectations()
     if truth is None:
-        cans = _unjudged(machine.cans)
+        cans = _unjudged(machine.items)
     else:
-        cans = judge_cans(truth.final, machine.cans, description.plate_inner_size())
+        cans = judge_cans(truth.final, machine.items, description.plate_inner_size(), expect["placed"])
         for can in cans:
-            can.update(force_metrics(table, LOG_COLUMNS, can["can"], scenario.strategy.force_reference_z))
-            record = next(r for r in machine.cans if r.index == can["can"])
+            can.update(force_metrics(table, LOG_COLUMNS, can["can"], expect["force"]))
+            record = next(r for r in machine.items if r.index == can["can"])
             can["duration_s"] = None if record.release_time is None else record.release_time - record.start_time
     metrics = {
         "seed": scenario.seed,
         "link": link,
         "outcome": outcome,
         "aborted": outcome.startswith(ABORTED),
-        "cans_total": scenario.sim.scene.cans.count,
+        "skill": machine.spec.name,
+        "cans_total": len(machine.places),
         "cans_placed": None if truth is None else sum(c["placed"] for c in cans),
         "cans": cans,
         "sim_time_s": truth.sim_time_s if truth is not None else control_log.time,
@@ -279,6 +286,8 @@ class RunArguments:
     """Output directory (default runs/run-<time>-seed<N>); it must be new or empty unless --force."""
     force: bool = False
     """Write into a directory that is not empty: a run's own files there are replaced, anything else is kept."""
+    skill: typing.Annotated[str | None, tyro.conf.arg(metavar="NAME|FILE", help_behavior_hint="")] = None
+    """Skill to run: a shipped skill's name or a skill file (the scenario key skill); default pick_and_place."""
     link: typing.Annotated[
         typing.Literal["inproc", "egm"] | None,
         tyro.conf.arg(metavar="{inproc,egm}", help_behavior_hint="(default: egm with a link fault, else inproc)"),
@@ -316,10 +325,12 @@ def main(argv: list[str] | None = None) -> int:
     arguments = tyro.cli(RunArguments, args=argv, prog="mobitasc run", config=common.FLAGS)
     with command_console("mobitasc run", arguments.verbose, arguments.quiet) as console:
         try:
-            scenario = load_scenario(arguments.scenario, arguments.set, seed=arguments.seed)
+            overrides = arguments.set + (() if arguments.skill is None else (f"skill={arguments.skill}",))
+            scenario = load_scenario(arguments.scenario, overrides, seed=arguments.seed)
             link = default_link(scenario) if arguments.link is None else arguments.link
             check_link(scenario, link)
-        except ScenarioError as error:
+            load_skill(scenario.skill)
+        except (ScenarioError, SkillError) as error:
             console.line(str(error))
             return exit_codes.BAD_INPUT
         if arguments.print_config:
