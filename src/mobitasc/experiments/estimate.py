@@ -29,6 +29,7 @@ from mobitasc.errors import MobitascError
 from mobitasc.estimation.config import EstimatorConfig
 from mobitasc.estimation.filter import EstimatorStats, estimate_row, estimate_states
 from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator, reestimate
+from mobitasc.experiments import arguments as common
 from mobitasc.io.logs.bag_input import BagTopics, read_bag, stamps
 from mobitasc.io.logs.estimate_bag import write_estimate_bag
 from mobitasc.io.logs.sensor_log import read_log, write_estimates
@@ -41,23 +42,29 @@ CYCLES_TOPIC = "/joint_states"  # a run logs one per control cycle, stamped with
 class EstimateArgs:
     """Estimate the base pose from a sensor log, a ROS 2 bag or a run's directory."""
 
-    input: Annotated[pathlib.Path, tyro.conf.Positional]
+    input: Annotated[pathlib.Path, tyro.conf.Positional, tyro.conf.arg(metavar="INPUT")]
     """LOG.csv (sensor,t_capture,t_arrival,a,b,c in arrival order), a ROS 2 bag (directory or .mcap), or RUN_DIR."""
-    out: pathlib.Path
+    out: Annotated[pathlib.Path, tyro.conf.arg(metavar="OUT")]
     """EST.csv (t,x,y,psi,vx,vy,wz,sx,sy,spsi) if it ends in .csv, else a new ROS 2 bag with /odom."""
-    method: Literal["replay", "al1", "apply-as-current", "ignore-camera", "oracle"] | None = None
+    method: Annotated[
+        Literal["replay", "al1", "apply-as-current", "ignore-camera", "oracle"] | None,
+        tyro.conf.arg(metavar="{replay,al1,apply-as-current,ignore-camera,oracle}", help_behavior_hint=""),
+    ] = None
     """How late camera frames are fused (oracle: every measurement taken at its capture time); default
     replay, or a run's own."""
-    config: pathlib.Path | None = None
+    config: Annotated[pathlib.Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="")] = None
     """YAML file with estimator noise keys (see mobitasc.estimation.config); default: the defaults, or a run's own."""
-    initial_pose: tuple[float, float, float] | None = None
+    initial_pose: Annotated[
+        tuple[float, float, float] | None, tyro.conf.arg(metavar="X Y PSI", help_behavior_hint="")
+    ] = None
     """Initial (x, y, psi) in m and rad at the first capture time; default: the first camera frame."""
-    imu_topic: str | None = None
+    imu_topic: Annotated[str | None, tyro.conf.arg(metavar="TOPIC", help_behavior_hint="")] = None
     """A bag's IMU topic (sensor_msgs/Imu); default /imu."""
-    wheel_topic: str | None = None
+    wheel_topic: Annotated[str | None, tyro.conf.arg(metavar="TOPIC", help_behavior_hint="")] = None
     """A bag's wheel odometry (nav_msgs/Odometry or geometry_msgs/TwistStamped); default /wheel, if there."""
-    camera_topic: str | None = None
+    camera_topic: Annotated[str | None, tyro.conf.arg(metavar="TOPIC", help_behavior_hint="")] = None
     """A bag's camera pose (geometry_msgs/PoseStamped or PoseWithCovarianceStamped); default /camera, if there."""
+    quiet: common.Quiet = False
 
 
 class EstimateInputError(MobitascError, ValueError):
@@ -111,7 +118,7 @@ def _estimates(args: EstimateArgs, stats: EstimatorStats) -> tuple[int, list]:
 
 
 def main(argv: list[str]) -> int:
-    args = tyro.cli(EstimateArgs, args=argv, prog="mobitasc estimate")
+    args = tyro.cli(EstimateArgs, args=argv, prog="mobitasc estimate", config=common.FLAGS)
     stats = EstimatorStats()
     try:
         count, states = _estimates(args, stats)
@@ -129,6 +136,8 @@ def main(argv: list[str]) -> int:
     except OSError as error:
         print(f"mobitasc estimate: --out {str(args.out)!r}: {error.strerror or error}", file=sys.stderr)
         return 2
+    if args.quiet:
+        return 0
     rejected = {reason: count for reason, count in stats.rejected.items() if count}
     print(
         f"mobitasc estimate: {count} measurements, {len(states)} estimates -> {args.out}; "
