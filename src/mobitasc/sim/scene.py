@@ -27,6 +27,7 @@ import numpy as np
 from mobitasc.errors import SimConfigError
 from mobitasc.fields import bounded, check_fields
 from mobitasc.robots import ARM_JOINTS, BASE_JOINTS, Robot
+from mobitasc.sim.appearance import dress_scene
 from mobitasc.sim.validate import check_pair
 
 ARM_BITS = (1, 0)
@@ -358,6 +359,7 @@ def build_scene(robot: Robot, arrangement: str, config: SceneConfig, rng: np.ran
         actuator = spec.add_actuator(name=f"servo_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         actuator.set_to_position(kp=config.arm_kp, kv=config.arm_kv)
 
+    dress_scene(spec, arm_links)
     model = spec.compile()
     ids = _Ids(model)
     return Scene(
