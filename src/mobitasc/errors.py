@@ -43,3 +43,7 @@ class LogFormatError(MobitascError, ValueError):
 
 class LinkError(MobitascError, ConnectionError):
     """The link to the robot failed or was lost."""
+
+
+class RenderError(SimConfigError):
+    """The simulator's offscreen renderer cannot start here (no OpenGL backend) or cannot write its video."""

@@ -261,11 +261,11 @@ def test_a_non_empty_output_directory_is_refused_untouched(tmp_path, capsys):
 
 @pytest.mark.episode
 def test_force_replaces_a_runs_files_and_keeps_the_rest(tmp_path, capsys):
-    assert _run_into(tmp_path) == 0
+    assert _run_into(tmp_path, "--video") == 0  # with every file a run can write
     first = json.loads((tmp_path / "metrics.json").read_text())
     (tmp_path / "notes.txt").write_text("mine")
     (tmp_path / "metrics.json").write_text("{}")
-    assert _run_into(tmp_path, "--force") == 0
+    assert _run_into(tmp_path, "--force", "--video") == 0
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert json.loads((tmp_path / "metrics.json").read_text())["cans"] == first["cans"]  # the same seed again
     # What a run writes is all it writes: the list --force replaces is complete.

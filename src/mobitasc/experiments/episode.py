@@ -30,11 +30,13 @@ import typing
 
 import tyro
 
+from mobitasc.errors import RenderError
 from mobitasc.estimation.tracker import EstimatorTracker
 from mobitasc.experiments.metrics import force_metrics, judge_cans
 from mobitasc.experiments.run_table import LOG_COLUMNS, ControlLog, log_table
 from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
 from mobitasc.experiments.sim_truth import TruthRecorder
+from mobitasc.experiments.video import VIDEO, VideoRecorder, check_video
 from mobitasc.interface import Feedback
 from mobitasc.io.egm.faults import LinkFaultInjector
 from mobitasc.io.egm.process import EgmRobotProcess
@@ -54,7 +56,7 @@ ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its en
 BAG = "rosbag"  # the MCAP log's directory in the output directory
 FIGURES = ("forces.png", "velocities.png", "base_path.png")  # what plot_episode writes
 # Everything a run writes into its output directory (and the temporary files of its atomic writes).
-OUTPUT_FILES = ("scenario.yaml", "metrics.json", "log.csv", *FIGURES, BAG)
+OUTPUT_FILES = ("scenario.yaml", "metrics.json", "log.csv", *FIGURES, BAG, VIDEO)
 EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
 # Feedback silent for three cycles (two lost in a row and some jitter pass): the robot is stopped.
 FEEDBACK_WATCHDOG_CYCLES = 3.25
@@ -115,7 +117,12 @@ def claim_output(out: pathlib.Path, force: bool = False) -> None:
 
 
 def run_episode(
-    scenario: Scenario, out: pathlib.Path | None = None, link: str | None = None, *, force: bool = False
+    scenario: Scenario,
+    out: pathlib.Path | None = None,
+    link: str | None = None,
+    *,
+    force: bool = False,
+    video: bool = False,
 ) -> dict:
     """Run one pick-and-place episode; write DIR (metrics.json, log.csv, rosbag/, figures) when ``out`` is given.
 
@@ -126,9 +133,12 @@ def run_episode(
     ``out`` must be a new or empty directory (:func:`claim_output`, OutputDirError before anything
     runs); ``force`` replaces a run's files in one, and nothing else. What is written survives a
     kill at any instant: the bag in closed pieces, log.csv row by row, metrics.json whole or not at all.
+    ``video``: also ``video.mp4`` (:mod:`mobitasc.experiments.video`; inproc only, RenderError without OpenGL).
     """
     link = default_link(scenario) if link is None else link
     check_link(scenario, link)
+    if video:
+        check_video(link, out)
     if out is not None:
         claim_output(out, force)
     wall_start = time.perf_counter()
@@ -156,6 +166,7 @@ def run_episode(
             robot.finish()
         raise
     control_log = ControlLog(round(scenario.time_limit / period) + 2, None, period)
+    recorder = VideoRecorder(robot.world, out / VIDEO, control_log) if video else None
     outcome, finished_at, bag = "time limit", None, None
 
     def until(record: CycleRecord, feedback: Feedback) -> bool:
@@ -173,7 +184,7 @@ def run_episode(
             control_log.bag = RunLog(bag, description)
             control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
             control_log.truth = None if link == "egm" else robot.latest
-        run(robot, tracker, machine, until, control_log)
+        run(robot, tracker, machine, until, control_log if recorder is None else recorder)
         outcome = machine.outcome if machine.finished else "time limit"
     except Exception as error:  # a crash or a lost link still leaves its log and metrics behind
         if link == "egm" and isinstance(error, (ConnectionError, TimeoutError)):
@@ -188,7 +199,7 @@ def run_episode(
         if control_log.csv is not None:
             control_log.csv.close()
         ending = robot.finish() if link == "egm" else None
-    extra = {}
+    extra = {} if recorder is None else {"video": recorder.close()}
     if ending is None:
         truth = robot.result()
     else:
@@ -267,12 +278,14 @@ class RunArguments:
     """Output directory (default runs/run-<time>-seed<N>); it must be new or empty unless --force."""
     force: bool = False
     """Write into a directory that is not empty: a run's files there (scenario.yaml, metrics.json, log.csv,
-    the figures, rosbag/) are replaced, anything else is kept."""
+    the figures, rosbag/, video.mp4) are replaced, anything else is kept."""
     link: typing.Literal["inproc", "egm"] | None = None
     """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP);
     default egm when a link fault (faults.egm_*) is enabled, else inproc."""
     print_config: bool = False
     """Print the resolved scenario (every key, its value, range and meaning) and exit."""
+    video: bool = False
+    """Also write video.mp4: the world rendered offscreen at 30 frames per simulated second (inproc link only)."""
 
 
 def print_summary(metrics: dict) -> None:
@@ -303,6 +316,8 @@ def main(argv: list[str] | None = None) -> int:
         scenario = load_scenario(arguments.scenario, arguments.set, seed=arguments.seed)
         link = default_link(scenario) if arguments.link is None else arguments.link
         check_link(scenario, link)
+        if arguments.video:
+            check_video(link, arguments.out or pathlib.Path("runs"))
     except ScenarioError as error:
         print(f"mobitasc run: {error}", file=sys.stderr)
         return 2
@@ -311,8 +326,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
     try:
-        metrics = run_episode(scenario, out, link=link, force=arguments.force)
-    except OutputDirError as error:  # raised before anything runs
+        metrics = run_episode(scenario, out, link=link, force=arguments.force, video=arguments.video)
+    except (OutputDirError, RenderError) as error:  # raised before anything runs
         print(f"mobitasc run: {error}", file=sys.stderr)
         return 2
     print_summary(metrics)
