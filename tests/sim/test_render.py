@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mobitasc.errors import RenderError
-from mobitasc.robots import load_arrangement
+from mobitasc.robots import ARM_JOINTS, load_arrangement
 from mobitasc.sim import SceneConfig, SimConfig, SimWorld, build_scene, gl_backend
 from mobitasc.sim import scene as scene_module
 from mobitasc.sim.render import OffscreenRenderer, TrackingCamera
@@ -49,21 +49,29 @@ def test_frames_of_the_default_scene_are_bright_and_have_contrast(world):
         assert (spread > 100).mean() > 0.01
 
 
-def test_the_camera_keeps_the_plate_and_the_tcp_in_the_picture(world):
-    camera = TrackingCamera(world.model)
-    camera.update(world.data)
-    model, data, view = world.model, world.data, mujoco.MjvScene(world.model, maxgeom=2000)
-    mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), None, camera.camera, mujoco.mjtCatBit.mjCAT_ALL, view)
-    eye = view.camera[0]
-    forward, up = np.array(eye.forward), np.array(eye.up)
-    right = np.cross(forward, up)
+def test_the_camera_keeps_the_plate_and_the_arm_in_the_picture():
+    world = SimWorld(SimConfig(), seed=0)
+    model, data = world.model, world.data
+    lower, upper = model.jnt_range[[model.joint(n).id for n in ARM_JOINTS]].T
+    rng = np.random.default_rng(5)
     half = np.tan(np.radians(0.5 * model.vis.global_.fovy))
-    for body in ("plate", "tcp_l"):
-        offset = data.xpos[model.body(body).id] - np.array(eye.pos)
-        depth = offset @ forward
-        assert depth > 0.0
-        # Inside the frame (4:3 wide) with room to spare.
-        assert abs(offset @ up) / depth < 0.8 * half and abs(offset @ right) / depth < 0.8 * half * 4 / 3
+    for _ in range(4):  # the arm stretched out anywhere in its joint ranges
+        data.qpos[world.scene.arm_qpos] = rng.uniform(0.8 * lower, 0.8 * upper)
+        mujoco.mj_forward(model, data)
+        camera = TrackingCamera(model)
+        view = mujoco.MjvScene(model, maxgeom=2000)
+        option = mujoco.MjvOption()
+        mujoco.mjv_updateScene(model, data, option, None, camera.update(data), mujoco.mjtCatBit.mjCAT_ALL, view)
+        eye = view.camera[0]
+        forward, up = np.array(eye.forward), np.array(eye.up)
+        right = np.cross(forward, up)
+        arm = [model.jnt_bodyid[model.joint(name).id] for name in ARM_JOINTS]
+        for body in [model.body("plate").id, model.body("tcp_l").id, *arm]:
+            offset = data.xpos[body] - np.array(eye.pos)
+            depth = offset @ forward
+            assert depth > 0.0
+            # Inside the frame (4:3) with room to spare.
+            assert abs(offset @ up) / depth < 0.9 * half and abs(offset @ right) / depth < 0.9 * half * 4 / 3
 
 
 def test_the_dressing_is_visual_only(monkeypatch):

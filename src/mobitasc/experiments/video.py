@@ -37,7 +37,8 @@ class VideoSettings:
     height: int = 480
     fps: float = 30.0  # frames per simulated second, played at the same rate
     samples: int = 4  # multisampling (anti-aliasing) of the frame buffer
-    shadows: bool = True
+    # The lamp's shadows more than double a frame's cost in a software renderer (llvmpipe).
+    shadows: bool = False
     quality: int = 7  # ffmpeg's libx264 quality, 0-10
 
 

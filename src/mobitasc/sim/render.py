@@ -7,36 +7,38 @@ import math
 import mujoco
 import numpy as np
 
+from mobitasc.robots import ARM_JOINTS
 from mobitasc.sim.gl_backend import gl_context
 from mobitasc.sim.scene import PLATE_BODY, TCP_BODY
 
-# The camera looks at the middle of the plate and the TCP from this bearing, back far enough that
-# both are in the picture with MARGIN around them; it follows them with a first-order lag so that
-# the view glides instead of jumping with each arm motion.
+# The camera looks at the middle of the plate, the arm's links and the TCP from this bearing, back
+# far enough that all of them are in the picture with MARGIN around them; it follows them with
+# a first-order lag so that the view glides instead of jumping with each arm motion.
 AZIMUTH = 150.0  # deg, from +x about +z: the stand and the plate side by side
 ELEVATION = -25.0  # deg
-MARGIN = 0.3  # m beyond the half-distance plate-TCP, in the picture's height
+MARGIN = 0.2  # m beyond the farthest of them from the middle, in the picture's height
 MIN_DISTANCE = 1.2  # m
 LAG = 0.5  # s, time constant of the camera's following
 
 
 class TrackingCamera:
-    """A free MuJoCo camera whose look-at point and distance follow the plate and the TCP."""
+    """A free MuJoCo camera whose look-at point and distance follow the plate and the arm."""
 
     def __init__(self, model: mujoco.MjModel):
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
         self.camera.azimuth, self.camera.elevation = AZIMUTH, ELEVATION
-        self._plate = model.body(PLATE_BODY).id
-        self._tcp = model.body(TCP_BODY).id
+        self.bodies = [model.body(PLATE_BODY).id, model.body(TCP_BODY).id]
+        self.bodies += [int(model.jnt_bodyid[model.joint(name).id]) for name in ARM_JOINTS]  # the links' origins
         self._half_view = math.tan(math.radians(0.5 * model.vis.global_.fovy))
         self._time: float | None = None
 
     def target(self, data: mujoco.MjData) -> tuple[np.ndarray, float]:
         """Where the camera would look and from how far, were it not lagging."""
-        plate, tcp = data.xpos[self._plate], data.xpos[self._tcp]
-        spread = float(np.linalg.norm(plate - tcp))
-        return 0.5 * (plate + tcp), max(MIN_DISTANCE, (0.5 * spread + MARGIN) / self._half_view)
+        points = data.xpos[self.bodies]
+        middle = 0.5 * (points.min(axis=0) + points.max(axis=0))
+        radius = float(np.linalg.norm(points - middle, axis=1).max())
+        return middle, max(MIN_DISTANCE, (radius + MARGIN) / self._half_view)
 
     def update(self, data: mujoco.MjData) -> mujoco.MjvCamera:
         """Move the camera toward its target by the simulated time since the last update."""
@@ -59,7 +61,9 @@ class OffscreenRenderer:
     in a software renderer.
     """
 
-    def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 480, *, samples: int = 4, shadows=True):
+    def __init__(
+        self, model: mujoco.MjModel, width: int = 640, height: int = 480, *, samples: int = 4, shadows: bool = False
+    ):
         self.width, self.height = width, height
         self._gl = gl_context(width, height)
         # Visual settings only: the model's physics stays as it was.
