@@ -12,7 +12,7 @@ from mobitasc import cli
 from mobitasc.experiments.video import VIDEO, VideoRecorder, VideoSettings, caption
 from mobitasc.interface import Feedback
 from mobitasc.loop import CycleRecord
-from mobitasc.sim import SimConfig, SimWorld
+from mobitasc.sim import SimConfig, SimWorld, gl_backend
 
 SMALL = VideoSettings(width=160, height=128)
 
@@ -86,6 +86,18 @@ def test_video_over_the_egm_link_is_refused(tmp_path, capsys):
     error = capsys.readouterr().err
     assert error == "mobitasc run: --video: link = 'egm'; the video renders the in-process world (--link inproc)\n"
     assert not any(tmp_path.iterdir())
+
+
+def test_without_offscreen_opengl_the_run_is_refused_before_it_starts(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(gl_backend, "_chosen", None)
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(gl_backend, "egl_works", lambda: False)
+    monkeypatch.setattr(gl_backend, "osmesa_installed", lambda: False)
+    assert cli.main(["run", "--video", "--out", str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert error.startswith("mobitasc run: no offscreen OpenGL: EGL does not start and OSMesa is not installed")
+    assert error.count("\n") == 1
+    assert not any(tmp_path.iterdir())  # nothing ran
 
 
 @pytest.mark.episode

@@ -50,13 +50,6 @@ def check_video(link: str, out: pathlib.Path | None) -> None:
         raise ScenarioError("--video: needs an output directory for video.mp4")
 
 
-def _font(size: int) -> ImageFont.ImageFont:
-    try:
-        return ImageFont.load_default(size=size)  # Pillow's own scalable font (FreeType)
-    except (TypeError, OSError):
-        return ImageFont.load_default()
-
-
 def caption(record: CycleRecord, time_s: float) -> list[str]:
     """The lines written on a frame: time, state and can; the sensed contact force."""
     state = getattr(record.phase, "value", record.phase)
@@ -85,7 +78,7 @@ class VideoRecorder:
         self._renderer = OffscreenRenderer(
             world.model, settings.width, settings.height, samples=settings.samples, shadows=settings.shadows
         )
-        self._font = _font(max(12, settings.height // 30))
+        self._font = ImageFont.load_default(size=max(12, settings.height // 30))  # Pillow's own, scalable
         self._partial = path.with_name(path.name + ".tmp")
         try:
             self._writer = imageio_ffmpeg.write_frames(
@@ -127,8 +120,7 @@ class VideoRecorder:
     def _annotate(self, pixels: np.ndarray, lines: list[str]) -> np.ndarray:
         image = Image.fromarray(pixels)
         draw = ImageDraw.Draw(image, "RGBA")
-        size = self._font.size if hasattr(self._font, "size") else 12
-        pad, step = size // 2, int(1.3 * size)
+        pad, step = self._font.size // 2, int(1.3 * self._font.size)
         width = max(draw.textlength(line, font=self._font) for line in lines)
         draw.rectangle((0, 0, width + 2 * pad, 2 * pad + step * len(lines)), fill=(0, 0, 0, 150))
         for index, line in enumerate(lines):
