@@ -29,6 +29,7 @@ import typing
 
 import tyro
 
+from mobitasc.errors import RenderError
 from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator
 from mobitasc.estimation.tracker import EstimatorTracker
 from mobitasc.experiments import arguments as common
@@ -40,6 +41,7 @@ from mobitasc.experiments.progress import Observed, ProgressLine
 from mobitasc.experiments.run_table import LOG_COLUMNS, ControlLog, log_table
 from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
 from mobitasc.experiments.sim_truth import TruthRecorder
+from mobitasc.experiments.video import VIDEO, VideoRecorder, check_video
 from mobitasc.interface import Feedback
 from mobitasc.io.egm.faults import LinkFaultInjector
 from mobitasc.io.egm.process import EgmRobotProcess
@@ -59,7 +61,7 @@ ABORTED = ("crash", "link lost", exit_codes.INTERRUPTED_OUTCOME)  # outcomes of 
 BAG = "rosbag"  # the MCAP log's directory in the output directory
 FIGURES = ("forces.png", "velocities.png", "base_path.png")  # what plot_episode writes
 # Everything a run writes into its output directory (and the temporary files of its atomic writes).
-OUTPUT_FILES = ("scenario.yaml", SETTINGS_FILE, "metrics.json", "log.csv", *FIGURES, BAG)
+OUTPUT_FILES = ("scenario.yaml", SETTINGS_FILE, "metrics.json", "log.csv", *FIGURES, BAG, VIDEO)
 EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
 # Feedback silent for three cycles (two lost in a row and some jitter pass): the robot is stopped.
 FEEDBACK_WATCHDOG_CYCLES = 3.25
@@ -127,6 +129,7 @@ def run_episode(
     force: bool = False,
     stamps: str = "wall",
     observer: ProgressLine | None = None,
+    video: bool = False,
 ) -> dict:
     """Run one pick-and-place episode; write DIR (metrics.json, log.csv, rosbag/, figures) when ``out`` is given.
 
@@ -140,9 +143,12 @@ def run_episode(
     The bag's stamps are ``stamps``: "wall" (the run clock from the wall-clock time at its start) or "run".
     Ctrl-C ends the loop like a crash: what ran is written, then EpisodeInterrupted is raised.
     ``observer`` sees every cycle's record after the log (the progress line).
+    ``video``: also ``video.mp4`` (:mod:`mobitasc.experiments.video`; inproc only, RenderError without OpenGL).
     """
     link = default_link(scenario) if link is None else link
     check_link(scenario, link)
+    if video:
+        check_video(link, out)
     if out is not None:
         claim_output(out, force)
     wall_start = time.perf_counter()
@@ -172,6 +178,7 @@ def run_episode(
             robot.finish()
         raise
     control_log = ControlLog(round(scenario.time_limit / period) + 2, None, period, machine.state_names)
+    recorder = VideoRecorder(robot.world, out / VIDEO, control_log) if video else None
     outcome, finished_at, bag = "time limit", None, None
 
     def until(record: CycleRecord, feedback: Feedback) -> bool:
@@ -190,7 +197,8 @@ def run_episode(
             control_log.bag = run_log(bag, description, scenario.sim, None if link == "egm" else robot)
             control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
             control_log.truth = None if link == "egm" else robot.latest
-        run(robot, tracker, machine, until, control_log if observer is None else Observed(control_log, observer))
+        log = control_log if recorder is None else recorder
+        run(robot, tracker, machine, until, log if observer is None else Observed(log, observer))
         outcome = machine.outcome if machine.finished else "time limit"
     except KeyboardInterrupt:
         outcome = exit_codes.INTERRUPTED_OUTCOME
@@ -207,7 +215,7 @@ def run_episode(
         if control_log.csv is not None:
             control_log.csv.close()
         ending = robot.finish() if link == "egm" else None
-    extra = {}
+    extra = {} if recorder is None else {"video": recorder.close()}
     if ending is None:
         truth = robot.result()
     else:
@@ -299,6 +307,8 @@ class RunArguments:
     """The bag's stamps: wall-clock time, or the run's clock (from 0 s)."""
     print_config: bool = False
     """Print the resolved scenario (every key, its value, range and meaning) and exit."""
+    video: bool = False
+    """Also write video.mp4: the world rendered offscreen at 30 frames per simulated second (inproc link only)."""
     verbose: common.Verbose = False
     quiet: common.Quiet = False
 
@@ -334,6 +344,8 @@ def main(argv: list[str] | None = None) -> int:
             link = default_link(scenario) if arguments.link is None else arguments.link
             check_link(scenario, link)
             skill = load_skill(scenario.skill)
+            if arguments.video:
+                check_video(link, arguments.out or pathlib.Path("runs"))
         except (ScenarioError, SkillError) as error:
             console.line(str(error))
             return exit_codes.BAD_INPUT
@@ -346,9 +358,15 @@ def main(argv: list[str] | None = None) -> int:
         console.status(progress.text(0.0))
         try:
             metrics = run_episode(
-                scenario, out, link=link, force=arguments.force, stamps=arguments.stamps, observer=progress
+                scenario,
+                out,
+                link=link,
+                force=arguments.force,
+                stamps=arguments.stamps,
+                video=arguments.video,
+                observer=progress,
             )
-        except OutputDirError as error:  # raised before anything runs
+        except (OutputDirError, RenderError) as error:  # raised before anything runs
             console.line(str(error))
             return exit_codes.BAD_INPUT
         except exit_codes.EpisodeInterrupted as interrupted:
