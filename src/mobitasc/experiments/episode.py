@@ -197,8 +197,8 @@ def run_episode(
             control_log.bag = run_log(bag, description, scenario.sim, None if link == "egm" else robot)
             control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
             control_log.truth = None if link == "egm" else robot.latest
-        log = control_log if recorder is None else recorder
-        run(robot, tracker, machine, until, log if observer is None else Observed(log, observer))
+        cycle_log = control_log if recorder is None else recorder
+        run(robot, tracker, machine, until, cycle_log if observer is None else Observed(cycle_log, observer))
         outcome = machine.outcome if machine.finished else "time limit"
     except KeyboardInterrupt:
         outcome = exit_codes.INTERRUPTED_OUTCOME
