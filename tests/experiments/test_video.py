@@ -103,7 +103,7 @@ def test_without_offscreen_opengl_the_run_is_refused_before_it_starts(tmp_path, 
 @pytest.mark.episode
 def test_run_video_writes_the_episode_s_frames(tmp_path):
     rc = cli.main(["run", "--video", "--set", "cans.count=1", "--set", "time_limit=1", "--out", str(tmp_path)])
-    assert rc == 0
+    assert rc == 1  # the time limit ends the task before the can is placed
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     frames, _ = imageio_ffmpeg.count_frames_and_secs(str(tmp_path / VIDEO))
     assert frames == metrics["video"]["frames"] == math.floor(metrics["sim_time_s"] * 30.0 + 1e-9) + 1
