@@ -29,3 +29,15 @@ def test_graph_draws_the_states(tmp_path, capsys):
     assert "settle" in svg and "safe_hold" in svg
     assert cli.main(["skill", "graph", "slide_along_wall", "--out", str(tmp_path / "graph.txt")]) == 2
     assert "must be .png, .svg or .pdf" in capsys.readouterr().err
+
+
+def test_its_scenario_and_set_read_as_in_every_command(capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
+    try:
+        cli.main(["skill", "--help"])
+    except SystemExit as done:
+        assert done.code == 0
+    text = " ".join(capsys.readouterr().out.replace("│", " ").split())
+    assert text.startswith("usage: mobitasc skill [-h] {check,graph} NAME|FILE [SCENARIO.yaml] [--set KEY.PATH=VALUE]")
+    assert "--set KEY.PATH=VALUE Override a scenario value, e.g. --set camera.delay=0.3;" in text
+    assert "{None}" not in text and "(repeatable) (repeatable)" not in text

@@ -1,4 +1,4 @@
-"""``mobitasc skill check FILE`` and ``mobitasc skill graph FILE [--out PICTURE]``.
+"""``mobitasc skill check FILE [SCENARIO.yaml] [--set KEY.PATH=VALUE ...]`` and ``mobitasc skill graph FILE [--out PICTURE]``.
 
 ``check`` reads the skill and binds it to the scenario's robot, strategy settings and world
 knowledge, moving nothing: every mistake is one line naming the file and line, exit code 2.
@@ -15,6 +15,7 @@ import typing
 import tyro
 
 from mobitasc.errors import MobitascError
+from mobitasc.experiments import arguments as common
 
 
 @dataclasses.dataclass
@@ -22,19 +23,17 @@ class SkillArguments:
     """Check a skill file, or draw its state graph."""
 
     action: tyro.conf.Positional[typing.Literal["check", "graph"]]
-    """check: read and bind it, moving nothing; graph: draw its states and transitions."""
-    skill: tyro.conf.Positional[str]
+    """check: read it and bind it to the scenario's robot, moving nothing; graph: draw its states and transitions."""
+    skill: typing.Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="NAME|FILE")]
     """A skill file (YAML), or a shipped skill's name (pick_and_place, slide_along_wall)."""
-    scenario: pathlib.Path | None = None
-    """The scenario whose robot and settings the skill is bound to (check); the shipped default when omitted."""
-    set: typing.Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
-    """Override a scenario value, key.path=value (repeatable)."""
-    out: pathlib.Path | None = None
+    scenario: common.ScenarioFile = None
+    set: common.Overrides = ()
+    out: typing.Annotated[pathlib.Path | None, tyro.conf.arg(metavar="PICTURE", help_behavior_hint="")] = None
     """Where graph writes the picture (.png, .svg or .pdf); default SKILL.png in the working directory."""
 
 
 def main(argv: list[str]) -> int:
-    arguments = tyro.cli(SkillArguments, args=argv, prog="mobitasc skill")
+    arguments = tyro.cli(SkillArguments, args=argv, prog="mobitasc skill", config=common.FLAGS)
     from mobitasc.skill import load_skill
 
     try:
