@@ -80,3 +80,10 @@ def flaky_episode(scenario) -> dict:
     if scenario.seed % 4 == 2:
         os._exit(3)
     return sim_episode(scenario)
+
+
+def process_episode(scenario) -> dict:
+    """The shipped pick-and-place episode, its record naming the process that ran it."""
+    from mobitasc.experiments.episode import run_episode
+
+    return {**run_episode(scenario), "pid": os.getpid()}

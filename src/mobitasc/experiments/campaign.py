@@ -37,13 +37,14 @@ DIR holds:
 - ``summary.json`` and ``distributions.png`` (see :func:`summarize`), written when all episodes are
   done.
 
-The local backend is a process pool (spawned workers, one episode at a time each); Ray is the
-optional extra ``mobitasc[ray]``: ``--address`` joins a running cluster, otherwise a local Ray
-starts with ``--workers`` CPUs. Workers must be able to import the episode function's module, and
-run single-threaded (``OMP_NUM_THREADS`` and the like default to 1 in their environment). Local
-workers die with the campaign's process, even when it is SIGKILLed (Linux: the parent-death
-signal, see :func:`die_with_parent`); a local Ray's processes too, within about a minute (see
-:func:`ray_records`).
+The local backend is a process pool (workers forked from a fork server that loaded the episode's
+modules once, one episode at a time each); Ray is the optional extra ``mobitasc[ray]``:
+``--address`` joins a running cluster, otherwise a local Ray starts with ``--workers`` CPUs.
+Workers must be able to import the episode function's module, and run single-threaded
+(``OMP_NUM_THREADS`` and the like default to 1 in their environment). Local workers die with the
+campaign's process, even when it is SIGKILLed (Linux: a watch on its pidfd and the parent-death
+signal, see :func:`~mobitasc.experiments.campaign_workers._worker_start`); a local Ray's processes
+too, within about a minute (see :func:`ray_records`).
 """
 
 from __future__ import annotations

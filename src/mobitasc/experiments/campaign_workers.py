@@ -12,6 +12,9 @@ import math
 import multiprocessing
 import os
 import pathlib
+import select
+import signal
+import threading
 import time
 import traceback
 import typing
@@ -173,7 +176,7 @@ Task = tuple[int, Scenario]
 def local_records(
     episode: Episode, tasks: list[Task], workers: int, logs: pathlib.Path | None = None
 ) -> typing.Iterator[dict]:
-    """Records from a spawned process pool, in completion order.
+    """Records from a local process pool (see :func:`_pool`), in completion order.
 
     A worker that dies (a segfault, os._exit) breaks the whole pool, and every episode in flight
     fails with it. Those are re-run one at a time in a pool of their own: the one that breaks it
@@ -186,19 +189,49 @@ def local_records(
             yield from _isolated(episode, task, logs)
 
 
-def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
-    # spawn: the parent may hold threads (tqdm's monitor, BLAS) that fork would copy half-locked.
-    return concurrent.futures.ProcessPoolExecutor(
-        workers,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=die_with_parent,
-        initargs=(os.getpid(),),
+def _pool(workers: int, episode: Episode) -> concurrent.futures.ProcessPoolExecutor:
+    """A pool whose workers are forked from this process's fork server, the episode's modules loaded.
+
+    Not fork: the parent may hold threads (tqdm's monitor, BLAS) that fork would copy half-locked.
+    The fork server is a fresh, single-threaded process, started once per process: it imports the
+    episode's modules (numpy, scipy, MuJoCo, numba, Pinocchio: ~1.7 s) once, where spawn imported
+    them again in every worker of every pool. The workers run the same code on the same inputs as
+    spawned ones, so every episode is the same bit for bit. Where there is no fork server (Windows): spawn."""
+    context = multiprocessing.get_context(
+        "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     )
+    if context.get_start_method() == "forkserver":
+        context.set_forkserver_preload([__name__, episode.__module__])  # only read when the server starts
+    return concurrent.futures.ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_worker_start, initargs=(os.getpid(),)
+    )
+
+
+def _worker_start(campaign: int) -> None:
+    """Die with the campaign process (pid ``campaign``). The worker's parent is the fork server, which
+    outlives the campaign while a worker lives (each worker holds the pipe whose end tells the
+    server that its client is gone), so the parent-death signal alone would not do: a thread
+    waits on the campaign's pidfd and kills the worker when it exits. Without pidfd_open (not
+    Linux): the parent-death signal only, or nothing."""
+    die_with_parent(os.getppid())  # a killed fork server takes its workers with it
+    pidfd_open = getattr(os, "pidfd_open", None)
+    if pidfd_open is None:
+        return
+    try:
+        pidfd = pidfd_open(campaign)
+    except ProcessLookupError:  # the campaign is already gone
+        os.kill(os.getpid(), signal.SIGKILL)
+    threading.Thread(target=_die_with, args=(pidfd,), daemon=True, name="die-with-campaign").start()
+
+
+def _die_with(pidfd: int) -> None:
+    select.select([pidfd], [], [])  # readable once the process has exited
+    os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _pool_pass(episode: Episode, queue: collections.deque, workers: int, logs: pathlib.Path | None):
     """Run the queue until it is empty (returns []) or the pool breaks (returns the tasks in flight)."""
-    executor = _pool(workers)
+    executor = _pool(workers, episode)
     pending: dict[concurrent.futures.Future, Task] = {}
     try:
         while queue or pending:
@@ -231,7 +264,7 @@ def _pool_pass(episode: Episode, queue: collections.deque, workers: int, logs: p
 
 
 def _isolated(episode: Episode, task: Task, logs: pathlib.Path | None) -> typing.Iterator[dict]:
-    executor = _pool(1)
+    executor = _pool(1, episode)
     try:
         record = executor.submit(run_one, episode, task[1], task[0], logs).result()
     except concurrent.futures.process.BrokenProcessPool as error:
