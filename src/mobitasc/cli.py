@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "estimate": ("mobitasc.experiments.estimate:main", "estimate the base pose from a recorded sensor log"),
     "experiment": ("mobitasc.experiments.estimation:main", "run an experiment (estimation: the paper's Fig. 6)"),
     "campaign": ("mobitasc.experiments.campaign:main", "run many randomized episodes and summarize them"),
+    "view": ("mobitasc.experiments.view:main", "replay a run's folder in 3D in the browser (the replay extra)"),
 }
 
 
