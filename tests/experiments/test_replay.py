@@ -123,9 +123,13 @@ def test_a_folder_without_a_bag_is_refused(tmp_path, capsys):
 
 @pytest.mark.parametrize(
     ("args", "message"),
-    [(["--port", "0"], "--port 0: a TCP port is 1 to 65535"), (["--port", "9877"], "need two ports")],
+    [
+        (["--port", "0"], "--port 0: a TCP port is 1 to 65535"),
+        (["--port", "9877"], "need two ports"),
+        (["--rrd", "/nonexistent/r.rrd"], "its folder /nonexistent does not exist"),
+    ],
 )
-def test_bad_ports_are_refused(tmp_path, capsys, args, message):
+def test_bad_arguments_are_refused(tmp_path, capsys, args, message):
     assert cli(["view", str(tmp_path), *args]) == 2
     assert message in capsys.readouterr().err
 

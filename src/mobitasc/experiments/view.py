@@ -80,6 +80,8 @@ def main(argv: list[str]) -> int:
     problems = [p for p in (_check_port("port", args.port), _check_port("grpc-port", args.grpc_port)) if p]
     if args.port == args.grpc_port:
         problems.append(f"--port and --grpc-port are both {args.port}: the viewer and the recording need two ports")
+    if args.rrd is not None and not args.rrd.parent.is_dir():
+        problems.append(f"--rrd {args.rrd}: its folder {args.rrd.parent} does not exist")
     if problems:
         print(f"mobitasc view: {problems[0]}", file=sys.stderr)
         return 2
