@@ -134,6 +134,15 @@ def test_bad_arguments_are_refused(tmp_path, capsys, args, message):
     assert message in capsys.readouterr().err
 
 
+def test_a_port_in_use_is_refused(tmp_path, capsys):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert cli(["view", str(tmp_path), "--port", str(port)]) == 2
+    assert f"--port {port}: cannot listen on it" in capsys.readouterr().err
+
+
 def test_no_serve_writes_the_recording_and_returns(run, tmp_path):
     pytest.importorskip("rerun", reason="the replay extra (rerun-sdk) is not installed")
     out, _ = run

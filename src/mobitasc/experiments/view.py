@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import signal
+import socket
 import subprocess
 import sys
 import urllib.parse
@@ -47,7 +48,14 @@ def viewer_url(port: int, grpc_port: int) -> str:
 
 
 def _check_port(name: str, port: int) -> str | None:
-    return None if 1 <= port <= 65535 else f"--{name} {port}: a TCP port is 1 to 65535"
+    if not 1 <= port <= 65535:
+        return f"--{name} {port}: a TCP port is 1 to 65535"
+    with socket.socket() as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError as error:
+            return f"--{name} {port}: cannot listen on it ({error.strerror}); pick a free port"
+    return None
 
 
 def _rerun_executable() -> pathlib.Path:
@@ -65,23 +73,27 @@ def _serve(rrd: pathlib.Path, port: int, grpc_port: int) -> int:
     def stop(signum, frame):  # end the server with us, whichever signal ends us
         server.terminate()
 
-    signal.signal(signal.SIGTERM, stop)
+    previous = signal.signal(signal.SIGTERM, stop)
     print(f"replay at {viewer_url(port, grpc_port)} (Ctrl-C ends it)", flush=True)
     try:
         code = server.wait()
     except KeyboardInterrupt:
         server.terminate()
         code = server.wait()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 0 if code in (0, -signal.SIGTERM) else code
 
 
 def main(argv: list[str]) -> int:
     args = tyro.cli(ViewArgs, args=argv, prog="mobitasc view")
-    problems = [p for p in (_check_port("port", args.port), _check_port("grpc-port", args.grpc_port)) if p]
-    if args.port == args.grpc_port:
-        problems.append(f"--port and --grpc-port are both {args.port}: the viewer and the recording need two ports")
+    problems = []  # the first is reported: the file, then the ports' values, then whether they are free
     if args.rrd is not None and not args.rrd.parent.is_dir():
         problems.append(f"--rrd {args.rrd}: its folder {args.rrd.parent} does not exist")
+    if not args.no_serve:
+        if args.port == args.grpc_port:
+            problems.append(f"--port and --grpc-port are both {args.port}: the viewer and the recording need two ports")
+        problems += [p for p in (_check_port("port", args.port), _check_port("grpc-port", args.grpc_port)) if p]
     if problems:
         print(f"mobitasc view: {problems[0]}", file=sys.stderr)
         return 2
