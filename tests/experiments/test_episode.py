@@ -161,11 +161,16 @@ def test_the_egm_link_needs_a_period_of_whole_4_ms(capsys):
 def test_the_control_row_kernel_writes_the_columns_as_its_numpy_definition():
     rng = np.random.default_rng(3)
     force, yd_dot, chi_u_dot = rng.standard_normal(3), rng.standard_normal(6), rng.standard_normal(3)
+    q, estimate, sigma = rng.standard_normal(7), rng.standard_normal(3), rng.random(3)
     expected = np.full(len(run_table.CONTROL_COLUMNS), np.nan)
-    run_table.control_row(expected, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot)
-    assert expected[:4].tolist() == [1.25, 4, 7, 2] and np.array_equal(expected[7:10], yd_dot[:3])
+    run_table.control_row(expected, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot, q, estimate, sigma)
+    named = dict(zip(run_table.CONTROL_COLUMNS, expected))
+    assert [named[c] for c in ("t", "paper_state", "phase", "can")] == [1.25, 4, 7, 2]
+    assert [named[c] for c in ("yd_x", "yd_y", "yd_z")] == yd_dot[:3].tolist()
+    assert [named[c] for c in run_table.ARM_COLUMNS] == q.tolist()
+    assert [named[c] for c in run_table.ESTIMATE_COLUMNS] == [*estimate, *sigma]
     row = np.full(len(run_table.CONTROL_COLUMNS), np.nan)
-    run_table.control_row_kernel(row, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot)
+    run_table.control_row_kernel(row, 1.25, 4, 7, 2, force, yd_dot, chi_u_dot, q, estimate, sigma)
     assert np.array_equal(row, expected)
 
 

@@ -12,15 +12,21 @@ import typing
 
 import numpy as np
 
+from mobitasc.estimation.model import PSI
 from mobitasc.interface import Feedback
 from mobitasc.io.logs.output_dir import CsvRowLog
 from mobitasc.io.logs.run_log import RunLog
 from mobitasc.jit import choose, compiled
 from mobitasc.loop import CycleRecord
+from mobitasc.robots import ARM_JOINTS
 
 if typing.TYPE_CHECKING:
     from mobitasc.experiments.sim_truth import SimTruth
 
+# The arm's joint positions as fed back (rad, ARM_JOINTS order), and the estimator's latest base pose
+# (x m, y m, yaw rad) with its 1-sigma (from the covariance of the latest refresh, held between).
+ARM_COLUMNS = tuple(f"q_{name}" for name in ARM_JOINTS)
+ESTIMATE_COLUMNS = ("est_x", "est_y", "est_yaw", "est_sigma_x", "est_sigma_y", "est_sigma_yaw")
 LOG_COLUMNS = (
     "t",
     "paper_state",
@@ -45,10 +51,27 @@ LOG_COLUMNS = (
     "tcp_x",
     "tcp_y",
     "tcp_z",
+    *ARM_COLUMNS,
+    *ESTIMATE_COLUMNS,
 )
 # What the controller decided each cycle, and what the simulator's truth was then (LOG_COLUMNS
 # holds both, joined by the control cycle).
-CONTROL_COLUMNS = ("t", "paper_state", "phase", "can", "fx", "fy", "fz", "yd_x", "yd_y", "yd_z", "est_vx", "est_vy")
+CONTROL_COLUMNS = (
+    "t",
+    "paper_state",
+    "phase",
+    "can",
+    "fx",
+    "fy",
+    "fz",
+    "yd_x",
+    "yd_y",
+    "yd_z",
+    "est_vx",
+    "est_vy",
+    *ARM_COLUMNS,
+    *ESTIMATE_COLUMNS,
+)
 TRUTH_COLUMNS = (
     "t",
     "true_fx",
@@ -67,20 +90,28 @@ _CONTROL_AT = [LOG_COLUMNS.index(c) for c in CONTROL_COLUMNS]  # where each sour
 _TRUTH_AT = [LOG_COLUMNS.index(c) for c in TRUTH_COLUMNS[1:]]
 
 
-def control_row(row, t, paper_state, phase, can, contact_force, yd_dot, chi_u_dot):
-    """One CONTROL_COLUMNS row: time, states, can, the contact force, yd_dot (x, y, z) and the base's (vx, vy)."""
+def control_row(row, t, paper_state, phase, can, contact_force, yd_dot, chi_u_dot, q, estimate, sigma):
+    """One CONTROL_COLUMNS row: time, states, can, the contact force, yd_dot (x, y, z), the base's
+    (vx, vy), the arm's joints q (7), the base estimate (x, y, yaw) and its sigma (x, y, yaw)."""
     row[:4] = t, paper_state, phase, can
     row[4:7] = contact_force
     row[7:10] = yd_dot[:3]
     row[10:12] = chi_u_dot[:2]
+    row[12:19] = q
+    row[19:22] = estimate
+    row[22:25] = sigma
 
 
-def _control_row_loops(row, t, paper_state, phase, can, contact_force, yd_dot, chi_u_dot):
+def _control_row_loops(row, t, paper_state, phase, can, contact_force, yd_dot, chi_u_dot, q, estimate, sigma):
     row[0], row[1], row[2], row[3] = t, paper_state, phase, can
     for i in range(3):
         row[4 + i] = contact_force[i]
         row[7 + i] = yd_dot[i]
+        row[19 + i] = estimate[i]
+        row[22 + i] = sigma[i]
     row[10], row[11] = chi_u_dot[0], chi_u_dot[1]
+    for i in range(7):
+        row[12 + i] = q[i]
 
 
 # One call a cycle (as numpy slice assignments it cost ~2 us a cycle).
@@ -107,6 +138,7 @@ class ControlLog:
         self._row = np.full(len(LOG_COLUMNS), np.nan)  # the csv row, rebuilt each cycle
         self.states = states  # the log's phase column: the state's index in this order (the skill file's)
         self._phase, self._phase_index = None, 0
+        self._sigma = np.full(3, np.nan)  # of the latest refreshed estimate; NaN before the first
         self.time = 0.0  # s, of the latest feedback (where a lost link left the controller)
 
     def feedback(self, feedback: Feedback) -> None:
@@ -121,6 +153,9 @@ class ControlLog:
             self.rows = np.concatenate([self.rows, np.empty_like(self.rows)])
         if record.phase is not self._phase:  # looked up once per state
             self._phase, self._phase_index = record.phase, self.states.index(record.phase)
+        if record.estimate_state is not None:
+            covariance = record.estimate_state.covariance
+            self._sigma[:] = np.sqrt(np.diag(covariance)[[0, 1, PSI]])
         _control_row(
             self.rows[self.count],
             feedback.time,
@@ -130,6 +165,9 @@ class ControlLog:
             record.contact_force,
             record.yd_dot,
             record.chi_u_dot,
+            feedback.q,
+            record.estimate,
+            self._sigma,
         )
         if self.csv is not None:
             self._write_row(self.rows[self.count])
