@@ -31,7 +31,9 @@ import typing
 import tyro
 
 from mobitasc.estimation.tracker import EstimatorTracker
+from mobitasc.experiments.figures import FIGURES as PLOTS
 from mobitasc.experiments.metrics import force_metrics, judge_cans
+from mobitasc.experiments.run_page import PAGE, write_run_page
 from mobitasc.experiments.run_table import LOG_COLUMNS, ControlLog, log_table
 from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
 from mobitasc.experiments.sim_truth import TruthRecorder
@@ -53,7 +55,7 @@ log = logging.getLogger(__name__)
 LINKS = ("inproc", "egm")
 ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its end
 BAG = "rosbag"  # the MCAP log's directory in the output directory
-FIGURES = ("forces.png", "velocities.png", "base_path.png")  # what plot_episode writes
+FIGURES = (*PLOTS, PAGE)  # what plot_episode and write_run_page write
 # Everything a run writes into its output directory (and the temporary files of its atomic writes).
 OUTPUT_FILES = ("scenario.yaml", "metrics.json", "log.csv", *FIGURES, BAG)
 EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
@@ -248,10 +250,12 @@ def run_episode(
         if control_log.csv is not None:
             control_log.csv.replace(table)  # the truth of every cycle, also the EGM robot's
         write_atomically(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+        measured = None
         if len(table):
             from mobitasc.experiments.figures import plot_episode
 
-            plot_episode(table, LOG_COLUMNS, machine.transitions, scenario.strategy, out)
+            measured = plot_episode(table, LOG_COLUMNS, machine, scenario.strategy, description, out)
+        write_run_page(out, measured)
     return metrics
 
 
