@@ -24,25 +24,31 @@ import functools
 import json
 import logging
 import pathlib
-import sys
 import time
 import typing
 
 import tyro
 
+from mobitasc.errors import RenderError
+from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator
 from mobitasc.estimation.tracker import EstimatorTracker
+from mobitasc.experiments import arguments as common
+from mobitasc.experiments import exit_codes
+from mobitasc.experiments.bag_topics import run_log
+from mobitasc.experiments.console import command_console
 from mobitasc.experiments.figures import FIGURES as PLOTS
 from mobitasc.experiments.metrics import force_metrics, judge_cans
+from mobitasc.experiments.progress import Observed, ProgressLine
 from mobitasc.experiments.run_page import PAGE, write_run_page
 from mobitasc.experiments.run_table import LOG_COLUMNS, ControlLog, log_table
 from mobitasc.experiments.scenario import Scenario, ScenarioError, format_scenario, load_scenario, save_scenario
 from mobitasc.experiments.sim_truth import TruthRecorder
+from mobitasc.experiments.video import VIDEO, VideoRecorder, check_video
 from mobitasc.interface import Feedback
 from mobitasc.io.egm.faults import LinkFaultInjector
 from mobitasc.io.egm.process import EgmRobotProcess
 from mobitasc.io.logs.bag import McapLogWriter
 from mobitasc.io.logs.output_dir import CsvRowLog, OutputDirError, claim_output_dir, write_atomically
-from mobitasc.io.logs.run_log import RunLog
 from mobitasc.io.logs.split_bag import is_bag_file
 from mobitasc.loop import CycleRecord, run
 from mobitasc.robots import load_arrangement
@@ -53,11 +59,11 @@ from mobitasc.strategy.knowledge import WorldKnowledge
 log = logging.getLogger(__name__)
 
 LINKS = ("inproc", "egm")
-ABORTED = ("crash", "link lost")  # outcomes of a run that stopped before its end
+ABORTED = ("crash", "link lost", exit_codes.INTERRUPTED_OUTCOME)  # outcomes of a run that stopped before its end
 BAG = "rosbag"  # the MCAP log's directory in the output directory
 FIGURES = (*PLOTS, PAGE)  # what plot_episode and write_run_page write
 # Everything a run writes into its output directory (and the temporary files of its atomic writes).
-OUTPUT_FILES = ("scenario.yaml", "metrics.json", "log.csv", *FIGURES, BAG)
+OUTPUT_FILES = ("scenario.yaml", SETTINGS_FILE, "metrics.json", "log.csv", *FIGURES, BAG, VIDEO)
 EGM_PERIOD = 0.004  # s: EGM's \SampleRate comes in multiples of 4 ms
 # Feedback silent for three cycles (two lost in a row and some jitter pass): the robot is stopped.
 FEEDBACK_WATCHDOG_CYCLES = 3.25
@@ -118,7 +124,14 @@ def claim_output(out: pathlib.Path, force: bool = False) -> None:
 
 
 def run_episode(
-    scenario: Scenario, out: pathlib.Path | None = None, link: str | None = None, *, force: bool = False
+    scenario: Scenario,
+    out: pathlib.Path | None = None,
+    link: str | None = None,
+    *,
+    force: bool = False,
+    stamps: str = "wall",
+    observer: ProgressLine | None = None,
+    video: bool = False,
 ) -> dict:
     """Run one pick-and-place episode; write DIR (metrics.json, log.csv, rosbag/, figures) when ``out`` is given.
 
@@ -129,9 +142,15 @@ def run_episode(
     ``out`` must be a new or empty directory (:func:`claim_output`, OutputDirError before anything
     runs); ``force`` replaces a run's files in one, and nothing else. What is written survives a
     kill at any instant: the bag in closed pieces, log.csv row by row, metrics.json whole or not at all.
+    The bag's stamps are ``stamps``: "wall" (the run clock from the wall-clock time at its start) or "run".
+    Ctrl-C ends the loop like a crash: what ran is written, then EpisodeInterrupted is raised.
+    ``observer`` sees every cycle's record after the log (the progress line).
+    ``video``: also ``video.mp4`` (:mod:`mobitasc.experiments.video`; inproc only, RenderError without OpenGL).
     """
     link = default_link(scenario) if link is None else link
     check_link(scenario, link)
+    if video:
+        check_video(link, out)
     if out is not None:
         claim_output(out, force)
     wall_start = time.perf_counter()
@@ -161,6 +180,7 @@ def run_episode(
             robot.finish()
         raise
     control_log = ControlLog(round(scenario.time_limit / period) + 2, None, period, machine.state_names)
+    recorder = VideoRecorder(robot.world, out / VIDEO, control_log) if video else None
     outcome, finished_at, bag = "time limit", None, None
 
     def until(record: CycleRecord, feedback: Feedback) -> bool:
@@ -174,12 +194,16 @@ def run_episode(
     try:
         if out is not None:
             save_scenario(scenario, out / "scenario.yaml")
-            bag = McapLogWriter(out / BAG)
-            control_log.bag = RunLog(bag, description)
+            write_atomically(out / SETTINGS_FILE, RunEstimator.of(tracker).to_yaml())  # for `mobitasc estimate DIR`
+            bag = McapLogWriter(out / BAG, time_offset=time.time() if stamps == "wall" else 0.0)
+            control_log.bag = run_log(bag, description, scenario.sim, None if link == "egm" else robot)
             control_log.csv = CsvRowLog(out / "log.csv", LOG_COLUMNS)
             control_log.truth = None if link == "egm" else robot.latest
-        run(robot, tracker, machine, until, control_log)
+        cycle_log = control_log if recorder is None else recorder
+        run(robot, tracker, machine, until, cycle_log if observer is None else Observed(cycle_log, observer))
         outcome = machine.outcome if machine.finished else "time limit"
+    except KeyboardInterrupt:
+        outcome = exit_codes.INTERRUPTED_OUTCOME
     except Exception as error:  # a crash or a lost link still leaves its log and metrics behind
         if link == "egm" and isinstance(error, (ConnectionError, TimeoutError)):
             log.error("EGM link lost: %s", error)
@@ -193,7 +217,7 @@ def run_episode(
         if control_log.csv is not None:
             control_log.csv.close()
         ending = robot.finish() if link == "egm" else None
-    extra = {}
+    extra = {} if recorder is None else {"video": recorder.close()}
     if ending is None:
         truth = robot.result()
     else:
@@ -256,6 +280,8 @@ def run_episode(
 
             measured = plot_episode(table, LOG_COLUMNS, machine, scenario.strategy, description, out)
         write_run_page(out, measured)
+    if outcome.startswith(exit_codes.INTERRUPTED_OUTCOME):
+        raise exit_codes.EpisodeInterrupted(metrics)
     return metrics
 
 
@@ -266,24 +292,29 @@ def run_episode(
 class RunArguments:
     """Run the pick-and-place scenario in the simulated world and write its results."""
 
-    scenario: tyro.conf.Positional[pathlib.Path | None] = None
-    """Scenario file (YAML); the shipped default when omitted."""
-    seed: int | None = None
-    """Episode seed (overrides the scenario's)."""
-    set: typing.Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
-    """Override a scenario value, key.path=value (repeatable), e.g. --set camera.delay=0.3."""
-    out: pathlib.Path | None = None
+    scenario: common.ScenarioFile = None
+    seed: common.Seed = None
+    """Episode seed."""
+    set: common.Overrides = ()
+    out: common.OutDir = None
     """Output directory (default runs/run-<time>-seed<N>); it must be new or empty unless --force."""
     force: bool = False
-    """Write into a directory that is not empty: a run's files there (scenario.yaml, metrics.json, log.csv,
-    the figures, rosbag/) are replaced, anything else is kept."""
-    skill: str | None = None
+    """Write into a directory that is not empty: a run's own files there are replaced, anything else is kept."""
+    skill: typing.Annotated[str | None, tyro.conf.arg(metavar="NAME|FILE", help_behavior_hint="")] = None
     """Skill to run: a shipped skill's name or a skill file (the scenario key skill); default pick_and_place."""
-    link: typing.Literal["inproc", "egm"] | None = None
-    """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP);
-    default egm when a link fault (faults.egm_*) is enabled, else inproc."""
+    link: typing.Annotated[
+        typing.Literal["inproc", "egm"] | None,
+        tyro.conf.arg(metavar="{inproc,egm}", help_behavior_hint="(default: egm with a link fault, else inproc)"),
+    ] = None
+    """Where the simulated robot runs: in this process, or in a second one behind the EGM link (real time, UDP)."""
+    stamps: typing.Literal["wall", "run"] = "wall"
+    """The bag's stamps: wall-clock time, or the run's clock (from 0 s)."""
     print_config: bool = False
     """Print the resolved scenario (every key, its value, range and meaning) and exit."""
+    video: bool = False
+    """Also write video.mp4: the world rendered offscreen at 30 frames per simulated second (inproc link only)."""
+    verbose: common.Verbose = False
+    quiet: common.Quiet = False
 
 
 def print_summary(metrics: dict) -> None:
@@ -309,25 +340,46 @@ def print_summary(metrics: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    arguments = tyro.cli(RunArguments, args=argv, prog="mobitasc run")
-    try:
-        overrides = arguments.set + (() if arguments.skill is None else (f"skill={arguments.skill}",))
-        scenario = load_scenario(arguments.scenario, overrides, seed=arguments.seed)
-        link = default_link(scenario) if arguments.link is None else arguments.link
-        check_link(scenario, link)
-        load_skill(scenario.skill)
-    except (ScenarioError, SkillError) as error:
-        print(f"mobitasc run: {error}", file=sys.stderr)
-        return 2
-    if arguments.print_config:
-        print(format_scenario(scenario), end="")
-        return 0
-    out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
-    try:
-        metrics = run_episode(scenario, out, link=link, force=arguments.force)
-    except OutputDirError as error:  # raised before anything runs
-        print(f"mobitasc run: {error}", file=sys.stderr)
-        return 2
-    print_summary(metrics)
-    print(f"results in {out}")
-    return 1 if metrics["aborted"] else 0
+    arguments = tyro.cli(RunArguments, args=argv, prog="mobitasc run", config=common.FLAGS)
+    with command_console("mobitasc run", arguments.verbose, arguments.quiet) as console:
+        try:
+            overrides = arguments.set + (() if arguments.skill is None else (f"skill={arguments.skill}",))
+            scenario = load_scenario(arguments.scenario, overrides, seed=arguments.seed)
+            link = default_link(scenario) if arguments.link is None else arguments.link
+            check_link(scenario, link)
+            skill = load_skill(scenario.skill)
+            if arguments.video:
+                check_video(link, arguments.out or pathlib.Path("runs"))
+        except (ScenarioError, SkillError) as error:
+            console.line(str(error))
+            return exit_codes.BAD_INPUT
+        if arguments.print_config:
+            print(format_scenario(scenario), end="")
+            return exit_codes.OK
+        out = arguments.out or pathlib.Path("runs") / f"run-{datetime.datetime.now():%Y%m%d-%H%M%S}-seed{scenario.seed}"
+        items = skill.items({"knowledge": knowledge_of(scenario.sim.scene), "strategy": scenario.strategy})
+        progress = ProgressLine(console, scenario.time_limit, len(items))
+        console.status(progress.text(0.0))
+        try:
+            metrics = run_episode(
+                scenario,
+                out,
+                link=link,
+                force=arguments.force,
+                stamps=arguments.stamps,
+                video=arguments.video,
+                observer=progress,
+            )
+        except (OutputDirError, RenderError) as error:  # raised before anything runs
+            console.line(str(error))
+            return exit_codes.BAD_INPUT
+        except exit_codes.EpisodeInterrupted as interrupted:
+            metrics = interrupted.metrics
+        except KeyboardInterrupt:  # before the loop began, or while the figures were drawn
+            console.line(f"interrupted; what was written is in {out}")
+            return exit_codes.INTERRUPTED
+        console.clear()
+        if not arguments.quiet:
+            print_summary(metrics)
+            print(f"results in {out}")
+        return exit_codes.episode_exit_code(metrics)

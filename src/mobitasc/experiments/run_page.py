@@ -8,12 +8,13 @@ import html
 import json
 import pathlib
 
+from mobitasc.estimation.rerun import SETTINGS_FILE
 from mobitasc.experiments.figures import FIGURES
+from mobitasc.experiments.video import VIDEO  # written by ``mobitasc run --video``; linked when present
 from mobitasc.io.logs.output_dir import write_atomically
 
 PAGE = "index.html"
-VIDEO = "video.mp4"  # written by ``mobitasc run --video``; linked when present
-RUN_FILES = ("metrics.json", "log.csv", "scenario.yaml", "rosbag")
+RUN_FILES = ("metrics.json", "log.csv", "scenario.yaml", SETTINGS_FILE, "rosbag")
 
 # The per-can table: (metrics key, heading, format).
 CAN_COLUMNS = (
