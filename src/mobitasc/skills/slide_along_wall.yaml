@@ -11,7 +11,7 @@ items: ${[knowledge.pick_places[0]]}  # the first can on the stand
 parameters:
   target_x: 0.18  # m in f1: where the can's centre ends, along the wall
   slide_speed: 0.02  # m/s
-  slide_force: 1.5  # N against the wall (docs/results.md: 3 N tilts the can in the compliant cup)
+  slide_force: 1.5  # N against the wall (docs/results.md: at 3 N two of 20 cans ended off the wall)
   unload_force: 1.0  # N down while the can settles: friction lets the cup pull it back onto its axis
   # The descent comes down well clear of both walls: the cup may hold the can off its axis.
   start_x: 0.08
