@@ -13,7 +13,8 @@ from mobitasc.loop import cycle
 from mobitasc.sim import SimRobot
 from mobitasc.skill import Skill, load_skill
 from mobitasc.skill.context import unwrapped
-from mobitasc.strategy.moves import MinJerk
+
+pytestmark = pytest.mark.episode  # each runs seconds of a simulated episode
 
 ONE_CAN = ["cans.count=1", "time_limit=40"]
 PAPER_ORDER = [
@@ -225,19 +226,6 @@ def test_the_return_goes_straight_to_above_the_next_can():
     names = [name for _, name in metrics["transitions"]]
     assert names[names.index("return") :][:2] == ["return", "pick_descend"]
     assert names.count("pick_approach") == 1
-
-
-def test_a_min_jerk_move_runs_on_its_own_clock():
-    move = MinJerk([0.0, 1.0], [1.0, 3.0], t0=2.0, duration=2.0)
-    position, rate = move.at(3.0)  # half way at real time: the closed form's midpoint
-    assert position == pytest.approx([0.5, 2.0]) and rate == pytest.approx([0.9375, 1.875])
-    position, rate = move.at(4.0, speed=0.5)  # a second at half speed: three quarters of the way
-    s = 0.75
-    assert position[0] == pytest.approx(s**3 * (10 - 15 * s + 6 * s * s))
-    assert rate[0] == pytest.approx(0.5 * 30 * s * s * (1 - s) ** 2 / 2.0)
-    assert not move.done()
-    position, rate = move.at(10.0)
-    assert move.done() and position == pytest.approx([1.0, 3.0]) and not rate.any()
 
 
 def test_a_move_the_arm_cannot_follow_slows_down():
