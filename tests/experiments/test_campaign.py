@@ -26,6 +26,7 @@ from mobitasc.experiments.episode import BAG
 from mobitasc.experiments.scenario import load_scenario, save_scenario
 from mobitasc.sim.faults import FAULT_KINDS
 from tests.experiments import campaign_episodes
+from tests.signals import default_sigint
 
 pytestmark = pytest.mark.episode  # campaigns of simulated episodes
 
@@ -158,7 +159,9 @@ def test_ctrl_c_stops_the_campaign_without_recording_the_interrupted_episodes(tm
         "--episode",
         "tests.experiments.campaign_episodes:slow_episode",
     ]
-    process = subprocess.Popen(command, env=env, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        command, env=env, start_new_session=True, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint
+    )
     jsonl = out / "episodes.jsonl"
     deadline = time.monotonic() + 60
     while not (jsonl.exists() and jsonl.read_bytes().count(b"\n") >= 2):

@@ -13,6 +13,7 @@ import pytest
 from mobitasc import cli
 from mobitasc.experiments import episode
 from mobitasc.experiments.exit_codes import episode_exit_code
+from tests.signals import default_sigint
 
 ONE_CAN = ["--set", "cans.count=1", "--set", "time_limit=40"]
 
@@ -60,17 +61,11 @@ def test_an_interrupt_in_the_loop_writes_what_ran_and_exits_130(tmp_path, monkey
     assert "outcome: interrupted" in capsys.readouterr().out
 
 
-def _default_sigint():
-    # A shell's background job (and so a test run from one) ignores SIGINT, and a child inherits
-    # that; Python turns SIGINT into KeyboardInterrupt only when it starts with the default.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 @pytest.mark.episode
 def test_ctrl_c_ends_a_running_command_with_its_metrics_and_exit_130(tmp_path):
     command = [sys.executable, "-m", "mobitasc", "run", *ONE_CAN, "--out", str(tmp_path), "-v"]
     process = subprocess.Popen(
-        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint
     )
     lines = []
     reader = threading.Thread(target=lambda: lines.extend(process.stderr), daemon=True)
