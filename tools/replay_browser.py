@@ -14,6 +14,7 @@ import contextlib
 import io
 import itertools
 import json
+import os
 import pathlib
 import shutil
 import signal
@@ -76,11 +77,14 @@ class Page:
             raise FileNotFoundError("no chromium on PATH (Debian: apt-get install -y chromium)")
         port = free_port()
         self._profile = tempfile.TemporaryDirectory(prefix="mobitasc-chromium-")
+        # Its own process group: Chromium's helper processes outlive the browser's main process for a
+        # moment and keep writing the profile, so close() ends the whole group before removing it.
         self._process = subprocess.Popen(
             [executable, *FLAGS, f"--remote-debugging-port={port}", f"--user-data-dir={self._profile.name}",
              f"--window-size={width},{height}", "about:blank"],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            start_new_session=True,
         )  # fmt: skip
         self._ids = itertools.count(1)
         self.events: list[dict] = []
@@ -142,12 +146,16 @@ class Page:
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self._stack.close()
-        self._process.terminate()
+        group = self._process.pid
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(group, signal.SIGTERM)
         try:
             self._process.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            self._process.kill()
-            self._process.wait()
+            pass
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(group, signal.SIGKILL)  # any helper still there
+        self._process.wait()
         self._profile.cleanup()
 
     def __enter__(self) -> Page:

@@ -147,8 +147,6 @@ class ControlLog:
             self.bag.feedback(feedback)
 
     def cycle(self, record: CycleRecord, feedback: Feedback) -> None:
-        if self.bag is not None:
-            self.bag.cycle(record, feedback)
         if self.count == len(self.rows):  # past the time limit (settling): room for as much again
             self.rows = np.concatenate([self.rows, np.empty_like(self.rows)])
         if record.phase is not self._phase:  # looked up once per state
@@ -172,6 +170,10 @@ class ControlLog:
         if self.csv is not None:
             self._write_row(self.rows[self.count])
         self.count += 1
+        # After the row: a bag message stamped at the cycle's end may close a bag file, and a run
+        # killed then must have the row of every cycle that file holds.
+        if self.bag is not None:
+            self.bag.cycle(record, feedback)
 
     def _write_row(self, control: np.ndarray) -> None:
         row = self._row
