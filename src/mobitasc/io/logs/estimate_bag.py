@@ -20,18 +20,20 @@ _POSE_BLOCK = np.ix_((0, 1, PSI), (0, 1, PSI))  # (x, y, psi) in the estimator's
 _RATE_BLOCK = np.ix_((2, 3, OMEGA), (2, 3, OMEGA))  # (vx, vy, omega), world frame
 
 
-def write_odometry(writer: McapLogWriter, state: BaseState) -> None:
-    """One estimate as an /odom message stamped at its time."""
+def write_odometry(writer: McapLogWriter, state: BaseState, t: float | None = None, **frames) -> None:
+    """One estimate as an /odom message: the pose, the body twist and their covariances, stamped at
+    ``t`` (default the estimate's time); ``frames``: ``frame_id`` and ``child_frame_id``."""
     c, s = math.cos(state.yaw), math.sin(state.yaw)
     vx, vy = state.velocity
     to_body = np.array(((c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0)))  # world velocity -> body twist
     cov = state.covariance
     writer.write_planar_odometry(
-        state.t,
+        state.t if t is None else t,
         (*state.position, state.yaw),
         cov[_POSE_BLOCK],
         (c * vx + s * vy, c * vy - s * vx, state.yaw_rate),
         to_body @ cov[_RATE_BLOCK] @ to_body.T,
+        **frames,
     )
 
 

@@ -27,17 +27,15 @@ import math
 
 import numpy as np
 
-from mobitasc.estimation.model import OMEGA, PSI
 from mobitasc.interface import Feedback
 from mobitasc.io.logs.bag import McapLogWriter
+from mobitasc.io.logs.estimate_bag import write_odometry
 from mobitasc.io.logs.tf_tree import TfTree
 from mobitasc.loop import CycleRecord
 from mobitasc.robots import ARM_JOINTS, BASE_JOINTS
 
 __all__ = ["STANDARD_GRAVITY", "TF_PERIOD", "ImuTopic", "RunLog"]
 
-_POSE_BLOCK = np.ix_((0, 1, PSI), (0, 1, PSI))  # (x, y, psi) in the estimator's state
-_RATE_BLOCK = np.ix_((2, 3, OMEGA), (2, 3, OMEGA))  # (vx, vy, omega), world frame
 STANDARD_GRAVITY = 9.80665  # m/s^2
 TF_PERIOD = 0.01  # s: the arm's /tf at the estimator's rate (100 Hz), as the base's
 ODOM, BASE = "odom", "base_link"  # REP-105's frames, the URDF's too
@@ -102,18 +100,5 @@ class RunLog:
         state = record.estimate_state
         if state is None:
             return
-        c, s = math.cos(state.yaw), math.sin(state.yaw)
-        vx, vy = state.velocity
-        to_body = np.array(((c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0)))  # world velocity -> body twist
-        cov = state.covariance
-        pose = (*state.position, state.yaw)
-        self.writer.write_planar_odometry(
-            t,
-            pose,
-            cov[_POSE_BLOCK],
-            (c * vx + s * vy, c * vy - s * vx, state.yaw_rate),
-            to_body @ cov[_RATE_BLOCK] @ to_body.T,
-            frame_id=ODOM,
-            child_frame_id=BASE,
-        )
-        self.writer.write_tf(t, self.base(pose))
+        write_odometry(self.writer, state, t, frame_id=ODOM, child_frame_id=BASE)
+        self.writer.write_tf(t, self.base((*state.position, state.yaw)))
