@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from mobitasc import cli
@@ -10,6 +11,7 @@ from mobitasc.estimation.tracker import EstimatorTracker
 from mobitasc.experiments.episode import knowledge_of, run_episode
 from mobitasc.experiments.scenario import load_scenario
 from mobitasc.loop import cycle
+from mobitasc.robots import ARM_JOINTS
 from mobitasc.sim import SimRobot
 from mobitasc.skill import Skill, load_skill
 from mobitasc.skill.context import unwrapped
@@ -246,3 +248,22 @@ def test_a_move_the_arm_cannot_follow_slows_down():
     assert not machine.live["pick"].solver.softened  # this pose is well inside the arm's reach
     episode.step()
     assert machine.move_speed == pytest.approx(0.1 + scenario.sim.control_period / 0.1)  # taking up real time
+
+
+def test_placing_stays_in_the_transport_solution_away_from_singular_postures():
+    # A draw (campaign root seed 0, episode 111) whose first descent swung the wrist through a
+    # singular posture (smallest singular value of the TCP Jacobian 0.006) and drove the can into
+    # the wall at 27 N: the transport's joints were the first that reached its goals, near singular.
+    # Settled on the model and kept as the posture while placing, they stay well clear of it.
+    started = Started(load_scenario(overrides=ONE_CAN, seed=5720526799726456037))
+    model = started.robot.world.robot
+    arm, tcp = model.joint_indices(ARM_JOINTS), model.frame_id("tcp_l")
+    q, smallest = model.neutral(), []
+    placing = {"approach", "contact_z", "contact_y", "contact_x"}
+    while started.machine.state.name not in ("release", "safe_hold") and started.feedback.time < 30.0:
+        if started.step().phase in placing:
+            q[arm] = started.feedback.q
+            jacobian = pin.computeFrameJacobian(model.model, model.data, q, tcp, pin.LOCAL_WORLD_ALIGNED)[:, arm]
+            smallest.append(np.linalg.svd(jacobian, compute_uv=False)[-1])
+    assert started.machine.state.name == "release"
+    assert min(smallest) > 0.02, min(smallest)

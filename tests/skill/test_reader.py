@@ -220,3 +220,11 @@ def test_a_file_is_read_once_until_it_changes(tmp_path):
     assert load_skill(path) is first  # a campaign's episodes share one reading
     path.write_text(TEXT.replace("skill: pick_and_place", "skill: pick_and_place_edited"))
     assert load_skill(path).name == "pick_and_place_edited"
+
+
+def test_a_posture_goal_that_is_no_goal_or_has_no_posture_to_set(tmp_path):
+    message, where = mistake(tmp_path, "      posture_goal: 0\n", "      posture_goal: 2\n")
+    assert message.startswith(f"{where} transport.joint_move.posture_goal: 2; allowed: a goal's index, 0 to 1")
+    line = '      - preferred_posture: {posture: "${strategy.posture}", gain: "${strategy.posture_gain}"}\n'
+    message, where = mistake(tmp_path, line, "", "posture_goal: 0")
+    assert message.startswith(f"{where} transport.joint_move.posture_goal: tasks.place has no preferred_posture")

@@ -110,3 +110,66 @@ def test_a_state_without_a_move_is_never_done_moving():
         command, record = cycle(feedback, tracker, skill, dt)
         feedback = robot.exchange(command)
     assert record.phase == "linger"  # the rise's move was done; this state has none
+
+
+def two_goal_skill(settle: float = 0.0, aim="${start_q}"):
+    """Hold, then a joint move to two goals (3 cm down, then 5 cm up), the first the posture from then on."""
+    task = {**TASK, "objectives": [{"preferred_posture": {"posture": aim, "gain": 0.5}}]}
+    first = ["${start.x}", "${start.y}", "${start.z - 0.03}", "${start.phi}", "${start.theta}", "${start.psi}"]
+    second = ["${start.x}", "${start.y}", "${start.z + 0.05}", "${start.phi}", "${start.theta}", "${start.psi}"]
+    move = {"task": "arm", "start": "${q}", "goals": [first, second], "time": 0.5, "posture_goal": 0}
+    return build_skill(
+        {
+            "skill": "two_goals",
+            "hold": HOLD,
+            "tasks": {"arm": task},
+            "initial": "hold",
+            "safe_hold": {"constraints": {"all": "hold"}},
+            "states": {
+                "hold": {
+                    "number": 1,
+                    "task": "arm",
+                    "constraints": {"all": "hold"},
+                    "transitions": [{"when": {"after": 0.01}, "to": "move"}],
+                },
+                "move": {
+                    "number": 2,
+                    "joint_move": {**move, "settle": settle} if settle else move,
+                    "transitions": [{"when": "reached", "to": "done"}],
+                },
+                "done": {"number": 3, "task": "arm", "final": True, "constraints": {"all": "hold"}},
+            },
+        }
+    )
+
+
+def moving(spec):
+    """The started skill cycled into its joint move; its live posture objective and the entry height."""
+    robot, skill, tracker, feedback, dt = started(spec)
+    (posture,) = skill.live["arm"].objectives
+    entry_z = skill.outputs(skill.live["arm"], feedback.q)[2]
+    while skill.state.name != "move":
+        command, _ = cycle(feedback, tracker, skill, dt)
+        feedback = robot.exchange(command)
+    return skill, posture, entry_z
+
+
+def test_a_joint_move_sets_its_tasks_preferred_posture_to_the_goal_it_names():
+    # The live controller then pulls towards the joints that put the TCP at the first goal (checked
+    # by forward kinematics), and the move goes on to the second.
+    skill, posture, entry_z = moving(two_goal_skill())
+    assert skill.outputs(skill.live["arm"], posture.posture)[2] == pytest.approx(entry_z - 0.03, abs=2e-4)
+    assert skill.outputs(skill.live["arm"], skill.move.goal)[2] == pytest.approx(entry_z + 0.02, abs=2e-4)
+
+
+def test_a_settled_solve_still_reaches_the_goal_nearer_the_null_space_objectives_aim():
+    # Settling goes on with the task held while the posture objective pulls towards an aim off the
+    # arm's start along its null space (the start has the wrist straight: joints 4 and 6 turning
+    # against each other leave the TCP where it is): the same goal, joints nearer the aim.
+    _, skill, *_ = started(two_goal_skill())
+    aim = skill.start_q + np.array([0.0, 0.0, 0.0, 0.0, -0.3, 0.0, 0.3])
+    plain, plain_posture, entry_z = moving(two_goal_skill(aim=aim.tolist()))
+    settled, settled_posture, _ = moving(two_goal_skill(settle=2.0, aim=aim.tolist()))
+    assert settled.outputs(settled.live["arm"], settled_posture.posture)[2] == pytest.approx(entry_z - 0.03, abs=2e-4)
+    plain_distance = np.linalg.norm(plain_posture.posture - aim)
+    assert np.linalg.norm(settled_posture.posture - aim) < 0.8 * plain_distance

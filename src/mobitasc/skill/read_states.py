@@ -190,7 +190,7 @@ class StateReader(ValueReader):
             node,
             field,
             where,
-            ("task", "start", "goals", "time", "gain", "tolerance"),
+            ("task", "start", "goals", "time", "gain", "tolerance", "settle", "posture_goal"),
             ("task", "start", "goals", "time"),
         )
         if node["task"] not in tasks:
@@ -207,6 +207,17 @@ class StateReader(ValueReader):
                     f"{len(vector.elements)} values for the task's {len(outputs)} outputs",
                 )
             vectors.append(vector)
+        posture_goal = node.get("posture_goal")
+        if posture_goal is not None:
+            at = self.where(node, "posture_goal")
+            if type(posture_goal) is not int or not 0 <= posture_goal < len(vectors):
+                self.fail(
+                    at, f"{field}.posture_goal", f"{posture_goal!r}; allowed: a goal's index, 0 to {len(vectors) - 1}"
+                )
+            if not any(objective.kind == "preferred_posture" for objective in tasks[node["task"]].objectives):
+                self.fail(
+                    at, f"{field}.posture_goal", f"tasks.{node['task']} has no preferred_posture objective to set"
+                )
         return JointMoveSpec(
             node["task"],
             self.vector(node["start"], f"{field}.start", self.where(node, "start"), "joint_move"),
@@ -214,6 +225,10 @@ class StateReader(ValueReader):
             self.value(node["time"], f"{field}.time", self.where(node, "time"), "state", "s"),
             float(node.get("gain", 5.0)),
             float(node.get("tolerance", 0.01)),
+            self.value(node["settle"], f"{field}.settle", self.where(node, "settle"), "state", "s")
+            if "settle" in node
+            else None,
+            posture_goal,
             where,
         )
 

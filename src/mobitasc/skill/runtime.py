@@ -39,6 +39,7 @@ from mobitasc.strategy.moves import MinJerk, paced
 from mobitasc.strategy.safety import SafetyMonitor
 from mobitasc.strategy.sensing import ForceSensing
 from mobitasc.task import CycleResult, ForceConstraint, ImpedanceConstraint, PIConstraint, VelocityConstraint
+from mobitasc.task.objectives import PreferredPosture
 from mobitasc.task.spec import ROTATIONAL
 
 log = logging.getLogger(__name__)
@@ -288,26 +289,34 @@ class Skill:
         controller = self.ik[move.task]
         chi_u = self.base.chi_u if controller.spec.uncertain_joints else None
         q = np.array(move.start(context), dtype=float)
-        for goal in move.goals:
+        settle = 0.0 if move.settle is None else float(move.settle(context))
+        for index, goal in enumerate(move.goals):
             start = self.outputs(controller, q, chi_u)
             context.start = Outputs(start, controller.spec.outputs)
-            q = self.solve(
-                controller, unwrapped(np.array(goal(context), dtype=float), start, controller.spec.outputs), q, chi_u
-            )
+            goal = unwrapped(np.array(goal(context), dtype=float), start, controller.spec.outputs)
+            q = self.solve(controller, goal, q, chi_u, settle)
+            if index == move.posture_goal:
+                for objective in self.live[move.task].objectives:
+                    if isinstance(objective, PreferredPosture):
+                        objective.set_posture(q)
         self.move = MinJerk(feedback.q, q, feedback.time, float(move.time(context)))
 
-    def solve(self, controller, goal: np.ndarray, start: np.ndarray, chi_u=None) -> np.ndarray:
+    def solve(self, controller, goal: np.ndarray, start: np.ndarray, chi_u=None, settle: float = 0.0) -> np.ndarray:
         """Joints that put a task controller's outputs at ``goal``, its task iterated on the model from ``start``
-        (``self.ik[task]``: its own controllers leave the live ones as they were); ``chi_u`` where it has the base."""
+        (``self.ik[task]``: its own controllers leave the live ones as they were); ``chi_u`` where it has the base.
+        Once there, the iteration goes on for ``settle`` s, the task held while its null-space objectives act."""
         q = np.array(start, dtype=float)
         outputs = controller.spec.outputs
         for name, value in zip(outputs, goal):
             controller.constraints.set(name, hold_constraint(self.hold, name in ROTATIONAL, value))
         chi_u_dot = None if chi_u is None else np.zeros(len(chi_u))
         positions = [i for i, name in enumerate(outputs) if name not in ROTATIONAL]
-        for _ in range(IK_ITERATIONS):
+        settle_steps, reached = round(settle / IK_STEP), None
+        for step in range(IK_ITERATIONS + settle_steps):
             result = controller.step(q, chi_u, chi_u_dot, None, IK_STEP)
-            if np.abs(result.y[positions] - goal[positions]).max() < IK_TOLERANCE:
+            if reached is None and np.abs(result.y[positions] - goal[positions]).max() < IK_TOLERANCE:
+                reached = step
+            if reached is not None and step - reached >= settle_steps:
                 break
             q += result.qdot * IK_STEP
         return q

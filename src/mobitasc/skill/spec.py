@@ -109,7 +109,11 @@ class Leg:
 @dataclasses.dataclass
 class JointMoveSpec:
     """A joint-space move (the robot's own position control) to joints solved on the model: each goal
-    of ``task``'s outputs solved in turn, the first from ``start``, each next from the last solution."""
+    of ``task``'s outputs solved in turn, the first from ``start``, each next from the last solution.
+    ``settle``: how long (s, on the model) each solve goes on once the outputs reach the goal, so that
+    the task's null-space objectives settle the redundancy. ``posture_goal``: the goal whose solved
+    joints become the preferred posture of ``task``'s live controller from this move on (None: the
+    posture stays as the task set it)."""
 
     task: str
     start: Vector
@@ -117,6 +121,8 @@ class JointMoveSpec:
     time: Value
     gain: float  # 1/s: the position feedback on the joint trajectory
     tolerance: float  # rad: reached once done and every joint this close to its goal
+    settle: Value | None
+    posture_goal: int | None
     where: Where
 
 

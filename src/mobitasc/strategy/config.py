@@ -98,11 +98,18 @@ class StrategyConfig:
     )
     posture_gain: float = bounded(0.5, 0.0, 10.0, "1/s", "pull towards the preferred posture")
     manipulability_gain: float = bounded(
-        0.0,
+        0.2,
         0.0,
         10.0,
         "rad^2/s",
         "placing, the null space also climbs the arm's manipulability (log det), away from singular postures; 0: off",
+    )
+    ik_settle_time: float = bounded(
+        3.0,
+        0.0,
+        20.0,
+        "s",
+        "a joint-space move's solve goes on this long on the model once at its goal, settling the null space",
     )
     lift_height: float = bounded(
         0.06,

@@ -33,14 +33,19 @@ class PreferredPosture:
     """
 
     def __init__(self, chain: FeatureChain, posture, gain: float = 0.5):
-        self.posture = np.asarray(posture, dtype=float)
-        if self.posture.shape != (len(chain.controlled),) or not np.all(np.isfinite(self.posture)):
-            raise TaskSpecError(f"posture: expected {len(chain.controlled)} finite joint values, got {posture!r}")
+        self.chain = chain
+        self.set_posture(posture)
         if not (math.isfinite(gain) and gain >= 0):
             raise TaskSpecError(f"gain: {gain!r} must be finite and >= 0 (1/s)")
-        self.chain = chain
         self.gain = gain
         self.qdot_0 = np.zeros(len(chain.controlled))
+
+    def set_posture(self, posture) -> None:
+        """Pull towards ``posture`` from now on (one finite value per controlled joint)."""
+        posture = np.array(posture, dtype=float)
+        if posture.shape != (len(self.chain.controlled),) or not np.all(np.isfinite(posture)):
+            raise TaskSpecError(f"posture: expected {len(self.chain.controlled)} finite joint values, got {posture!r}")
+        self.posture = posture
 
     def velocity(self) -> np.ndarray:
         _posture_velocity(self.posture, self.chain.q_full, self.chain.controlled, self.gain, self.qdot_0)
