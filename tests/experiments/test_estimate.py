@@ -63,7 +63,7 @@ def test_estimate_command_writes_one_row_per_imu_sample(tmp_path, log, capsys):
             "estimate",
             str(log_path),
             "--method",
-            "apply-as-current",
+            "apply_as_current",
             "--out",
             str(est_path),
             "--config",
@@ -96,8 +96,12 @@ def test_estimate_command_reports_bad_input(tmp_path, capsys):
     good_log.write_text(HEADER + "imu,0.01,0.01,0,0,0\n")
     assert mobitasc(["estimate", str(good_log), "--out", str(tmp_path / "est.csv"), "--config", str(bad_config)]) == 2
     assert "unknown estimator config key 'q_jerk'" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        mobitasc(["estimate", str(good_log), "--method", "kalman", "--out", str(tmp_path / "est.csv")])
+    allowed = "allowed: replay, al1, apply_as_current, ignore_camera, oracle"
+    for wrong in ("kalman", "apply-as-current"):  # one spelling per method: the underscore one
+        assert mobitasc(["estimate", str(good_log), "--method", wrong, "--out", str(tmp_path / "est.csv")]) == 2
+        error = capsys.readouterr().err
+        assert error == f"mobitasc estimate: --method {wrong!r}: not a method; {allowed}\n"
+    assert not (tmp_path / "est.csv").exists()
 
 
 def test_non_finite_values_in_a_log_are_counted_not_fatal(tmp_path, log, capsys):

@@ -12,27 +12,46 @@ Runs the base-pose estimator over recorded data. INPUT is one of
 From a log or a bag it writes one estimate per IMU sample, the estimate a controller would have had
 when that sample arrived; from a run, one per refresh of the run's tracker. OUT ending in ``.csv``
 gets EST.csv, any other OUT is made a new ROS 2 bag with ``/odom`` (:mod:`mobitasc.io.logs.estimate_bag`).
-Rejected measurements are summarized on stderr. Bad input is one line on stderr and exit code 2.
+Rejected measurements are summarized on stderr. Bad input is one line on stderr and exit code 2,
+and no OUT.
+
+A log or a bag streams (:func:`stream_states`): each reading is read, fused and its estimate written
+before the next is read, so memory stays flat however long the log. Held back are only the readings
+that arrive before the first usable camera frame (it gives the initial pose; a log without one is
+held whole) and, under ``oracle``, the whole log (it is reordered by capture time). The filter starts
+at the earliest capture time among the readings held back; a later reading captured before that is
+rejected as too old. A run's directory is read whole (its tracker replays cycle by cycle).
+
+The estimator's settings are :class:`~mobitasc.estimation.config.EstimatorConfig`'s defaults, the
+same as ``mobitasc run``'s and ``mobitasc experiment``'s, or a run's own; ``--config FILE`` replaces
+them with a flat file of estimator keys or a scenario file's ``estimator`` block (and its
+``estimator_method``, unless ``--method`` is given).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import pathlib
+import shutil
 import sys
-from typing import Annotated, Literal
+from collections.abc import Iterable, Iterator
+from typing import Annotated
 
 import tyro
 
 from mobitasc.errors import MobitascError
-from mobitasc.estimation.config import EstimatorConfig
-from mobitasc.estimation.filter import EstimatorStats, estimate_row, estimate_states
+from mobitasc.estimation.config import ConfigError, EstimatorConfig
+from mobitasc.estimation.filter import BaseEstimator, BaseState, EstimatorStats, estimate_row, usable_reading
+from mobitasc.estimation.oosm import OOSM_METHODS
 from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator, reestimate
 from mobitasc.experiments import arguments as common
-from mobitasc.io.logs.bag_input import BagTopics, read_bag, stamps
+from mobitasc.interface import Measurement
+from mobitasc.io.logs.bag_input import BagTopics, iter_bag, read_bag, stamps
 from mobitasc.io.logs.estimate_bag import write_estimate_bag
-from mobitasc.io.logs.sensor_log import read_log, write_estimates
+from mobitasc.io.logs.sensor_log import iter_log, write_estimates
+from mobitasc.settings_file import read_settings
 
 RUN_BAG = "rosbag"  # a run directory's bag (mobitasc.experiments.episode.BAG)
 CYCLES_TOPIC = "/joint_states"  # a run logs one per control cycle, stamped with the cycle's time
@@ -46,14 +65,15 @@ class EstimateArgs:
     """LOG.csv (sensor,t_capture,t_arrival,a,b,c in arrival order), a ROS 2 bag (directory or .mcap), or RUN_DIR."""
     out: Annotated[pathlib.Path, tyro.conf.arg(metavar="OUT")]
     """EST.csv (t,x,y,psi,vx,vy,wz,sx,sy,spsi) if it ends in .csv, else a new ROS 2 bag with /odom."""
-    method: Annotated[
-        Literal["replay", "al1", "apply-as-current", "ignore-camera", "oracle"] | None,
-        tyro.conf.arg(metavar="{replay,al1,apply-as-current,ignore-camera,oracle}", help_behavior_hint=""),
-    ] = None
+    # A plain string checked here, not a Literal: a wrong name gets the commands' one-line error.
+    method: Annotated[str | None, tyro.conf.arg(metavar="{" + ",".join(OOSM_METHODS) + "}", help_behavior_hint="")] = (
+        None
+    )
     """How late camera frames are fused (oracle: every measurement taken at its capture time); default
-    replay, or a run's own."""
+    replay, or a run's own (or the --config scenario's estimator_method)."""
     config: Annotated[pathlib.Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="")] = None
-    """YAML file with estimator noise keys (see mobitasc.estimation.config); default: the defaults, or a run's own."""
+    """YAML file of estimator keys (mobitasc.estimation.config), or a scenario file whose estimator block
+    is taken; default: EstimatorConfig's defaults (those of run and experiment), or a run's own."""
     initial_pose: Annotated[
         tuple[float, float, float] | None, tyro.conf.arg(metavar="X Y PSI", help_behavior_hint="")
     ] = None
@@ -72,6 +92,8 @@ class EstimateInputError(MobitascError, ValueError):
 
 
 def _check_arguments(args: EstimateArgs, is_run: bool) -> None:
+    if args.method is not None and args.method not in OOSM_METHODS:
+        raise EstimateInputError(f"--method {args.method!r}: not a method; allowed: {', '.join(OOSM_METHODS)}")
     if args.initial_pose is not None:
         if not all(math.isfinite(v) for v in args.initial_pose):
             raise EstimateInputError(
@@ -97,31 +119,124 @@ def _topics(args: EstimateArgs) -> BagTopics:
     return BagTopics(**chosen, required=tuple(chosen))
 
 
-def _estimates(args: EstimateArgs, stats: EstimatorStats) -> tuple[int, list]:
-    """(measurements read, estimates) for the input; MobitascError for anything unusable."""
+def _settings(args: EstimateArgs, run: RunEstimator) -> tuple[str, EstimatorConfig]:
+    """The method and configuration: the arguments', else the --config scenario's, else the run's (or defaults)."""
+    method, config = run.method, run.config
+    if args.config is not None:
+        document = read_settings(args.config, "estimator config", ConfigError)
+        if isinstance(document, dict) and "estimator" in document:
+            from mobitasc.experiments.scenario import load_scenario  # the simulator's import, only when needed
+
+            scenario = load_scenario(args.config)
+            method, config = scenario.estimator_method, scenario.estimator
+        else:
+            config = EstimatorConfig.from_yaml(args.config)
+    return (method if args.method is None else args.method), config
+
+
+def stream_states(
+    measurements: Iterable[Measurement],
+    method: str = "replay",
+    config: EstimatorConfig = EstimatorConfig(),
+    initial_pose=None,
+    stats: EstimatorStats | None = None,
+) -> Iterator[BaseState]:
+    """:func:`mobitasc.estimation.filter.estimate_states` one estimate at a time, as the readings come.
+
+    The same estimates, from the first usable camera frame's pose (else the origin) at the earliest
+    capture time held back until it arrived (module docstring). ``stats``, if given, receives the
+    counters once the readings are exhausted.
+    """
+    readings = iter(measurements)
+    if method == "oracle":
+        readings = iter(sorted(readings, key=lambda m: m.t_capture))  # stable: ties keep the log's order
+    ahead = []
+    for m in readings:
+        ahead.append(m)
+        if m.sensor == "camera" and usable_reading(m.values):
+            break
+    if not ahead:
+        return
+    if initial_pose is None:
+        last = ahead[-1]
+        initial_pose = last.values if last.sensor == "camera" and usable_reading(last.values) else (0.0, 0.0, 0.0)
+    estimator = BaseEstimator(config, method, initial_pose, min(m.t_capture for m in ahead))
+    at_capture = method == "oracle"
+    for m in itertools.chain(ahead, readings):
+        estimator.push(m)
+        if m.sensor == "imu":
+            yield estimator.estimate(m.t_capture if at_capture else m.t_arrival)
+    if stats is not None:
+        for field in dataclasses.fields(EstimatorStats):
+            setattr(stats, field.name, getattr(estimator.stats, field.name))
+
+
+class _Counted:
+    """An iterable of readings that counts what has been taken from it."""
+
+    def __init__(self, readings: Iterable[Measurement]):
+        self.readings, self.count = readings, 0
+
+    def __iter__(self) -> Iterator[Measurement]:
+        for reading in self.readings:
+            self.count += 1
+            yield reading
+
+
+def _estimates(args: EstimateArgs, stats: EstimatorStats) -> tuple[_Counted, Iterator[BaseState]]:
+    """(the readings, the estimates, lazily) for the input; MobitascError for anything unusable.
+
+    The first estimate is computed here, so that an unreadable input is refused before OUT is made.
+    """
     is_run = args.input.is_dir() and (args.input / SETTINGS_FILE).exists()
     _check_arguments(args, is_run)
     run = RunEstimator.load(args.input / SETTINGS_FILE) if is_run else RunEstimator()
-    config = EstimatorConfig.from_yaml(args.config) if args.config is not None else run.config
-    method = run.method if args.method is None else args.method.replace("-", "_")
+    method, config = _settings(args, run)
     if is_run:
         bag = args.input / RUN_BAG
-        measurements = read_bag(bag, _topics(args))
+        readings = _Counted(read_bag(bag, _topics(args)))
         cycles = stamps(bag, CYCLES_TOPIC)
         settings = dataclasses.replace(run, method=method, config=config)
-        return len(measurements), reestimate(measurements, cycles, settings, stats)
-    if args.input.is_dir() or args.input.suffix == ".mcap":
-        measurements = read_bag(args.input, _topics(args))
+        states = iter(reestimate(list(readings), cycles, settings, stats))
     else:
-        measurements = read_log(args.input)
-    return len(measurements), estimate_states(measurements, method, config, args.initial_pose, stats=stats)
+        if args.input.is_dir() or args.input.suffix == ".mcap":
+            readings = _Counted(iter_bag(args.input, _topics(args)))
+        else:
+            readings = _Counted(iter_log(args.input))
+        states = stream_states(readings, method, config, args.initial_pose, stats)
+    first = next(states, None)
+    return readings, (iter(()) if first is None else itertools.chain((first,), states))
+
+
+def _write(out: pathlib.Path, states: Iterator[BaseState]) -> int:
+    """Write the estimates as they come; how many. A failure midway removes what was written."""
+    count = 0
+
+    def counted():
+        nonlocal count
+        for state in states:
+            count += 1
+            yield state
+
+    try:
+        if out.suffix == ".csv":
+            write_estimates(out, (estimate_row(state) for state in counted()))
+        else:
+            write_estimate_bag(out, counted())
+    except Exception:
+        if out.is_dir():  # a bag this command made (an existing --out is refused for a bag)
+            shutil.rmtree(out, ignore_errors=True)
+        else:
+            out.unlink(missing_ok=True)
+        raise
+    return count
 
 
 def main(argv: list[str]) -> int:
     args = tyro.cli(EstimateArgs, args=argv, prog="mobitasc estimate", config=common.FLAGS)
     stats = EstimatorStats()
     try:
-        count, states = _estimates(args, stats)
+        readings, states = _estimates(args, stats)
     except MobitascError as error:
         print(f"mobitasc estimate: {error}", file=sys.stderr)
         return 2
@@ -129,18 +244,18 @@ def main(argv: list[str]) -> int:
         print(f"mobitasc estimate: input {str(args.input)!r}: {error.strerror or error}", file=sys.stderr)
         return 2
     try:
-        if args.out.suffix == ".csv":
-            write_estimates(args.out, [estimate_row(state) for state in states])
-        else:
-            write_estimate_bag(args.out, states)
+        count = _write(args.out, states)
+    except MobitascError as error:  # a bad row further down the input: nothing is left written
+        print(f"mobitasc estimate: {error}", file=sys.stderr)
+        return 2
     except OSError as error:
         print(f"mobitasc estimate: --out {str(args.out)!r}: {error.strerror or error}", file=sys.stderr)
         return 2
     if args.quiet:
         return 0
-    rejected = {reason: count for reason, count in stats.rejected.items() if count}
+    rejected = {reason: n for reason, n in stats.rejected.items() if n}
     print(
-        f"mobitasc estimate: {count} measurements, {len(states)} estimates -> {args.out}; "
+        f"mobitasc estimate: {readings.count} measurements, {count} estimates -> {args.out}; "
         f"accepted {stats.accepted}, rejected {rejected or 'none'}",
         file=sys.stderr,
     )

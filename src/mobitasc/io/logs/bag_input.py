@@ -84,27 +84,16 @@ def open_bag(path: pathlib.Path) -> Iterator[AnyReader]:
         reader.close()
 
 
-def read_bag(path: str | pathlib.Path, topics: BagTopics = BagTopics()) -> list[Measurement]:
-    """The IMU, wheel and camera readings of a bag, in arrival order (ties: capture order, then IMU, wheel, camera)."""
+def iter_bag(path: str | pathlib.Path, topics: BagTopics = BagTopics()) -> Iterator[Measurement]:
+    """The IMU, wheel and camera readings of a bag one at a time, in arrival order (ties: capture order,
+    then IMU, wheel, camera), the bag read as they are taken."""
     path = pathlib.Path(path)
     with open_bag(path) as reader:
-        found = {connection.topic: connection.msgtype for connection in reader.connections}
-        listing = ", ".join(f"{topic} ({msgtype})" for topic, msgtype in sorted(found.items())) or "none"
-        chosen = {}
-        for sensor in SENSOR_ORDER:
-            topic = getattr(topics, sensor)
-            if topic not in found:
-                if sensor == "imu" or sensor in topics.required:
-                    raise LogFormatError(f"bag {str(path)!r}: no topic {topic!r} (--{sensor}-topic); topics: {listing}")
-                continue
-            if found[topic] not in ACCEPTED[sensor]:
-                raise LogFormatError(
-                    f"bag {str(path)!r}: topic {topic!r} (--{sensor}-topic) is {found[topic]}; "
-                    f"allowed: {', '.join(ACCEPTED[sensor])}"
-                )
-            chosen[topic] = sensor
+        chosen = _chosen_topics(reader, path, topics)
         connections = [c for c in reader.connections if c.topic in chosen]
-        readings = []
+        # rosbags yields messages in log-time order, so the readings that arrived together are
+        # neighbours: each such group is put in order alone, and only it is held.
+        group: list[tuple] = []
         for number, (connection, log_ns, raw) in enumerate(reader.messages(connections)):
             try:
                 message = reader.deserialize(raw, connection.msgtype)
@@ -113,22 +102,50 @@ def read_bag(path: str | pathlib.Path, topics: BagTopics = BagTopics()) -> list[
                     f"bag {str(path)!r}: message {number} on {connection.topic} cannot be decoded ({error})"
                 ) from None
             sensor = chosen[connection.topic]
-            stamp = message.header.stamp
-            t_capture = _seconds(stamp)
-            readings.append(
-                (
-                    log_ns / 1e9,
-                    t_capture,
-                    SENSOR_ORDER.index(sensor),
-                    sensor,
-                    _values(sensor, connection.msgtype, message),
-                )
+            reading = (
+                log_ns / 1e9,
+                _seconds(message.header.stamp),
+                SENSOR_ORDER.index(sensor),
+                sensor,
+                _values(sensor, connection.msgtype, message),
             )
+            if group and reading[0] != group[0][0]:
+                yield from _in_order(group)
+                group = []
+            group.append(reading)
+        yield from _in_order(group)
+
+
+def _chosen_topics(reader: AnyReader, path: pathlib.Path, topics: BagTopics) -> dict[str, str]:
+    """The sensor of each topic to read; LogFormatError for a missing required topic or a wrong type."""
+    found = {connection.topic: connection.msgtype for connection in reader.connections}
+    listing = ", ".join(f"{topic} ({msgtype})" for topic, msgtype in sorted(found.items())) or "none"
+    chosen = {}
+    for sensor in SENSOR_ORDER:
+        topic = getattr(topics, sensor)
+        if topic not in found:
+            if sensor == "imu" or sensor in topics.required:
+                raise LogFormatError(f"bag {str(path)!r}: no topic {topic!r} (--{sensor}-topic); topics: {listing}")
+            continue
+        if found[topic] not in ACCEPTED[sensor]:
+            raise LogFormatError(
+                f"bag {str(path)!r}: topic {topic!r} (--{sensor}-topic) is {found[topic]}; "
+                f"allowed: {', '.join(ACCEPTED[sensor])}"
+            )
+        chosen[topic] = sensor
+    return chosen
+
+
+def _in_order(readings: list[tuple]) -> Iterator[Measurement]:
+    """Readings that arrived together as measurements, by capture time, then sensor (a stable sort)."""
     readings.sort(key=lambda r: r[:3])
-    return [
-        Measurement(sensor, t_capture, t_arrival, np.array(values))
-        for t_arrival, t_capture, _, sensor, values in readings
-    ]
+    for t_arrival, t_capture, _, sensor, values in readings:
+        yield Measurement(sensor, t_capture, t_arrival, np.array(values))
+
+
+def read_bag(path: str | pathlib.Path, topics: BagTopics = BagTopics()) -> list[Measurement]:
+    """The readings of a bag, all at once (:func:`iter_bag`)."""
+    return list(iter_bag(path, topics))
 
 
 def stamps(path: str | pathlib.Path, topic: str) -> list[float]:

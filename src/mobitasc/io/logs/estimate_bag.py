@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -37,8 +38,8 @@ def write_odometry(writer: McapLogWriter, state: BaseState, t: float | None = No
     )
 
 
-def write_estimate_bag(path: str | pathlib.Path, states: list[BaseState]) -> None:
-    """A new bag at ``path`` with one /odom message per estimate."""
+def write_estimate_bag(path: str | pathlib.Path, states: Iterable[BaseState]) -> None:
+    """A new bag at ``path`` with one /odom message per estimate, each written as it comes."""
     with McapLogWriter(pathlib.Path(path)) as writer:
         for state in states:
             write_odometry(writer, state)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import math
 import pathlib
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -47,10 +48,9 @@ def _lines(path: pathlib.Path):
                 ) from None
 
 
-def read_log(path: str | pathlib.Path) -> list[Measurement]:
-    """The measurements of a LOG.csv, in file (arrival) order."""
+def iter_log(path: str | pathlib.Path) -> Iterator[Measurement]:
+    """The measurements of a LOG.csv, one at a time in file (arrival) order, each checked as it is read."""
     path = pathlib.Path(path)
-    measurements = []
     lines = _lines(path)
     _, first = next(lines, (1, ""))
     header = next(csv.reader([first]), [])
@@ -58,7 +58,8 @@ def read_log(path: str | pathlib.Path) -> list[Measurement]:
         raise LogFormatError(f"{path}:1: header must be {','.join(LOG_COLUMNS)}, got {','.join(header)!r}")
     previous_arrival = -math.inf
     for line, text in lines:
-        row = next(csv.reader([text]), [])
+        # A plain split is the csv module's answer on a line without quotes, and several times faster.
+        row = text.split(",") if '"' not in text else next(csv.reader([text]), [])
         if not row or (len(row) == 1 and not row[0].strip()):
             continue
         where = f"{path}:{line}"
@@ -69,13 +70,11 @@ def read_log(path: str | pathlib.Path) -> list[Measurement]:
         sensor = row[0].strip()
         if sensor not in SENSOR_NAMES:
             raise LogFormatError(f"{where}: sensor must be one of {', '.join(SENSOR_NAMES)}, got {sensor!r}")
-        numbers = []
-        for name, cell in zip(LOG_COLUMNS[1:], row[1:]):
-            try:
-                numbers.append(float(cell))
-            except ValueError:
-                raise LogFormatError(f"{where}: {name} must be a number, got {cell.strip()!r}") from None
-        t_capture, t_arrival = numbers[0], numbers[1]
+        try:
+            t_capture, t_arrival, a, b, c = map(float, row[1:])
+        except ValueError:
+            name, cell = next((n, cell) for n, cell in zip(LOG_COLUMNS[1:], row[1:]) if not _is_number(cell))
+            raise LogFormatError(f"{where}: {name} must be a number, got {cell.strip()!r}") from None
         for name, value in (("t_capture", t_capture), ("t_arrival", t_arrival)):
             if not math.isfinite(value):
                 raise LogFormatError(f"{where}: {name} must be a finite time in s, got {value!r}")
@@ -86,8 +85,20 @@ def read_log(path: str | pathlib.Path) -> list[Measurement]:
                 f"{where}: rows must be in arrival order; t_arrival {t_arrival!r} < previous {previous_arrival!r}"
             )
         previous_arrival = t_arrival
-        measurements.append(Measurement(sensor, t_capture, t_arrival, np.array(numbers[2:])))
-    return measurements
+        yield Measurement(sensor, t_capture, t_arrival, np.array((a, b, c)))
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def read_log(path: str | pathlib.Path) -> list[Measurement]:
+    """The measurements of a LOG.csv, in file (arrival) order (:func:`iter_log`, all at once)."""
+    return list(iter_log(path))
 
 
 def write_sensor_log(path: str | pathlib.Path, measurements) -> int:
@@ -106,9 +117,10 @@ def write_sensor_log(path: str | pathlib.Path, measurements) -> int:
 
 
 def write_estimates(path: str | pathlib.Path, rows) -> None:
-    """Write estimator rows (``EST_COLUMNS``) as an EST.csv, at full float precision."""
+    """Write estimator rows (``EST_COLUMNS``) as an EST.csv, at full float precision, as they come."""
     with pathlib.Path(path).open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(EST_COLUMNS)
-        for row in rows:
-            writer.writerow([repr(float(v)) for v in row])
+        for row in rows:  # one at a time: ``rows`` may be a generator whose estimates are still to come
+            # csv.writer's own line, joined here: a third faster, and the float reprs are most of the work
+            handle.write(",".join(map(repr, map(float, row))) + "\r\n")
