@@ -45,6 +45,10 @@ def test_defaults_file_and_overrides_layer_in_order(tmp_path):
         ),
         ("sim.camera.rate=fast", "sim.camera.rate: expected a number, got 'fast'"),
         ("estimator_method=kalman", "estimator_method: 'kalman' is not one of"),
+        (  # one spelling per method, as in mobitasc estimate --method and the experiment's --methods
+            "estimator_method=apply-as-current",
+            "estimator_method: 'apply-as-current' is not one of replay, al1, apply_as_current, ignore_camera, oracle",
+        ),
         ("cans=3", "sim.scene.cans: is a section"),
         ("sim.imu.rate=0", "sim.imu.rate: 0.0 is not allowed; expected a number in"),
         ("seed", "--set 'seed': expected key.path=value"),

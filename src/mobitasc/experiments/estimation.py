@@ -8,14 +8,24 @@ a near-ideal controller, what moves the TCP off the corner is the estimation err
 TCP-to-corner error (from the world's truth, used for the metrics only) measures the estimator.
 
 One episode per OOSM method, on the same seed: the same base path and the same sensor draws (the
-world replays them on every reset). The error is scored over the cruises, where the base moves at
-constant velocity: there a delay-aware method should hold the corner, while fusing the late camera
-frame as if it were current leaves an offset of about speed x delay.
+world replays them on every reset), and a row ``oracle``: replay with the camera's delay set to zero,
+the reference. The error is scored over the cruises, where the base moves at constant velocity:
+there a delay-aware method should hold the corner, while fusing the late camera frame as if it were
+current leaves an offset of about speed x delay. The estimator's settings are the scenario's
+(:class:`~mobitasc.estimation.config.EstimatorConfig`'s defaults unless a scenario or ``--set
+estimator.KEY=V`` changes them), as for ``mobitasc run``.
+
+Part of the error is no filter's: the camera's calibration offset, drawn once per episode
+(``sim.camera.position_bias``, ``yaw_bias``), biases every frame alike, so the estimate converges
+to the true pose plus the offset, and the TCP follows. Read from the world's truth (for the metric
+only), :func:`calibration_error` says where the corner then appears in f1 (``offset_x``,
+``offset_y``); ``rms_error_calibrated_mm`` is the rms of the error less that.
 
     mobitasc experiment estimation [--seed N] [--set key.path=value ...] [--out DIR]
 
-writes DIR/metrics.json (``rms_error_mm`` per method), DIR/log.csv (one row per method and sample),
-DIR/estimation.png (the Fig. 6 panels) and DIR/scenario.yaml (the effective settings).
+writes DIR/metrics.json (``rms_error_mm`` and ``rms_error_calibrated_mm`` per method), DIR/log.csv
+(one row per method and sample), DIR/estimation.png (the Fig. 6 panels) and DIR/scenario.yaml (the
+effective settings).
 """
 
 from __future__ import annotations
@@ -50,35 +60,23 @@ from mobitasc.strategy.hold import HoldTask
 from mobitasc.task import ImpedanceConstraint, PIConstraint, TaskController
 from mobitasc.task.presets import shelf_corner_task
 
-METHODS = ("replay", "al1", "apply_as_current", "ignore_camera")
+# oracle: replay with the camera's delay set to zero (the same frames, captured and noised alike,
+# arriving at once), the reference no delay-aware method can beat.
+METHODS = ("replay", "al1", "apply_as_current", "ignore_camera", "oracle")
 
 # A pose with the TCP above the plate corner, tool pointing down (the kinematic demo's start).
 ARM_HOME_DEG = (-33.8, -15.5, 68.0, 22.2, -108.9, -24.5, -42.1)
 
-# What this experiment puts on top of the scenario file, before the user's --set (which wins).
-# The estimator's noise settings are matched to the simulated sensors (mobitasc.sim.sensors): the
-# EstimatorConfig defaults are generic and, for the wheels, 10 to 30 times the simulated noise,
-# which would make the filter lean on the late camera far more than the sensors warrant.
+# What this experiment puts on top of the scenario file, before the user's --set (which wins): the
+# path and the camera. The estimator keeps the scenario's settings (EstimatorConfig's defaults, as
+# for mobitasc run and mobitasc estimate); a scenario's estimator block or --set estimator.KEY=V
+# changes them.
 SCENARIO_DEFAULTS = (
     "path=shuttle",
     # The issue's camera: 3 Hz, 200 ms processing delay.
     "camera.rate=3.0",
     "camera.delay=0.2",
     f"sim.arm_home=[{', '.join(f'{math.radians(a):.9f}' for a in ARM_HOME_DEG)}]",
-    # IMU: accel 0.02 m/s^2 and gyro 0.002 rad/s white noise per sample; bias walks of
-    # 0.002 m/s^2/sqrt(s) and 0.0002 rad/s/sqrt(s), i.e. PSDs of their squares.
-    "estimator.sigma_accel=0.02",
-    "estimator.sigma_gyro=0.002",
-    "estimator.q_ba=4.0e-6",
-    "estimator.q_bomega=4.0e-8",
-    # Wheels: the least-squares twist from four quantized, noisy wheels scatters by 0.2-0.4 mm/s
-    # and 1 mrad/s (measured on the shipped WheelEncoderConfig); 1 mm/s also covers the 0.2 %
-    # radius scale error at the cruise speed.
-    "estimator.sigma_wheel_v=0.001",
-    "estimator.sigma_wheel_omega=0.002",
-    # Camera: 3 mm and 5 mrad noise plus the episode's 2 mm and 2 mrad calibration offset.
-    "estimator.sigma_camera_p=0.004",
-    "estimator.sigma_camera_psi=0.006",
 )
 
 
@@ -103,7 +101,8 @@ class EstimationArgs:
     verbose: common.Verbose = False
     quiet: common.Quiet = False
 
-    def __post_init__(self):
+    def check(self) -> None:
+        """ScenarioError for a bad argument (called by :func:`run`, so that it is one line, exit code 2)."""
         if not (math.isfinite(self.duration) and 1.0 <= self.duration <= 600.0):
             raise ScenarioError(f"duration: {self.duration!r} must be in [1, 600] s")
         if not self.methods or len(set(self.methods)) != len(self.methods):
@@ -118,12 +117,13 @@ class EstimationArgs:
 
 
 # Columns of one method's sample table (and of log.csv after the method's name).
+# offset_x, offset_y: the share of err_x, err_y that the camera's calibration offset explains (module docstring).
 COLUMNS = (
     "t", "cruising", "err_x", "err_y", "err_z",
     "est_x", "est_y", "est_yaw", "est_vx", "est_vy",
-    "true_x", "true_y", "true_yaw", "true_vx", "true_vy",
+    "true_x", "true_y", "true_yaw", "true_vx", "true_vy", "offset_x", "offset_y",
 )  # fmt: skip
-_T, _CRUISE, _EX, _EY, _EZ, _PX, _PY, _PYAW, _VX, _VY, _TX, _TY, _TYAW, _TVX, _TVY = range(len(COLUMNS))
+_T, _CRUISE, _EX, _EY, _EZ, _PX, _PY, _PYAW, _VX, _VY, _TX, _TY, _TYAW, _TVX, _TVY, _OX, _OY = range(len(COLUMNS))
 
 
 @dataclasses.dataclass
@@ -133,6 +133,7 @@ class MethodRun:
     stats: dict
     camera_delay: float
     estimator_start: float  # s, when the first camera frame arrived and the estimator began
+    camera_offset: np.ndarray  # the episode's calibration offset (x m, y m, yaw rad), from the world's truth
 
 
 def _controller(spec, scenario: Scenario, hold) -> TaskController:
@@ -171,6 +172,7 @@ class _Samples:
         row[_EX : _EZ + 1] = corner[:3, :3].T @ (truth.tcp[:3, 3] - corner[:3, 3]) - self.hold
         row[_TX : _TYAW + 1] = truth.base_pose
         row[_TVX : _TVY + 1] = truth.base_velocity[:2]
+        row[_OX : _OY + 1] = calibration_error(self.world.camera.bias, truth.base_pose, corner)[:2]
 
     def cycle(self, record: loop.CycleRecord, feedback: Feedback) -> None:
         if self.cycles % self.log_every == 0:
@@ -182,9 +184,21 @@ class _Samples:
         self.cycles += 1
 
 
+def calibration_error(offset: np.ndarray, base_pose: np.ndarray, corner: np.ndarray) -> np.ndarray:
+    """Where the plate corner (pose ``corner``, 4x4) appears in f1, m, to a base estimate that is the
+    true ``base_pose`` plus the camera's ``offset`` (x, y, yaw): the error it makes the TCP hold."""
+    lever = corner[:2, 3] - base_pose[:2]  # base origin to corner, world frame
+    c, s = math.cos(offset[2]), math.sin(offset[2])
+    shift = offset[:2] + np.array(((c, -s), (s, c))) @ lever - lever
+    return corner[:3, :3].T @ np.array((shift[0], shift[1], 0.0))
+
+
 def run_method(scenario: Scenario, method: str, args: EstimationArgs) -> MethodRun:
     """One episode with the given estimator method; the truth is read for the log only."""
-    robot = SimRobot(dataclasses.replace(scenario.sim, record=False), seed=scenario.seed)
+    sim = dataclasses.replace(scenario.sim, record=False)
+    if method == "oracle":  # the same draws; every frame arrives as it is captured
+        sim = dataclasses.replace(sim, camera=dataclasses.replace(sim.camera, delay_range=(0.0, 0.0)))
+    robot = SimRobot(sim, seed=scenario.seed)
     world = robot.world
     controller = _controller(shelf_corner_task(world.robot), scenario, args.hold)
     dt = robot.control_period
@@ -204,7 +218,9 @@ def run_method(scenario: Scenario, method: str, args: EstimationArgs) -> MethodR
         "rejected": {key: value for key, value in estimator.stats.rejected.items() if value},
         "out_of_sequence": estimator.stats.out_of_sequence,
     }
-    return MethodRun(method, samples.rows[: samples.n], stats, world.camera.delay, tracker.started_at)
+    return MethodRun(
+        method, samples.rows[: samples.n], stats, world.camera.delay, tracker.started_at, world.camera.bias.copy()
+    )
 
 
 def _rms(values: np.ndarray) -> float:
@@ -215,11 +231,13 @@ def method_metrics(run: MethodRun) -> dict:
     rows = run.rows
     cruise = rows[rows[:, _CRUISE] > 0.5]
     error = np.hypot(cruise[:, _EX], cruise[:, _EY])
+    calibrated = np.hypot(cruise[:, _EX] - cruise[:, _OX], cruise[:, _EY] - cruise[:, _OY])
     position = np.hypot(cruise[:, _PX] - cruise[:, _TX], cruise[:, _PY] - cruise[:, _TY])
     velocity = np.hypot(cruise[:, _VX] - cruise[:, _TVX], cruise[:, _VY] - cruise[:, _TVY])
     yaw = np.angle(np.exp(1j * (cruise[:, _PYAW] - cruise[:, _TYAW])))
     return {
         "rms_error_mm": 1000 * _rms(error),
+        "rms_error_calibrated_mm": 1000 * _rms(calibrated),
         "max_error_mm": 1000 * float(error.max()),
         "rms_error_x_mm": 1000 * _rms(cruise[:, _EX]),
         "rms_error_y_mm": 1000 * _rms(cruise[:, _EY]),
@@ -229,11 +247,13 @@ def method_metrics(run: MethodRun) -> dict:
         # The corner sits away from the base origin: a yaw error moves it too.
         "rms_base_yaw_error_mrad": 1000 * _rms(yaw),
         "estimator_start_s": run.estimator_start,
+        "camera_delay_s": run.camera_delay,
         "estimator": run.stats,
     }
 
 
 def run(args: EstimationArgs) -> dict:
+    args.check()
     scenario = load_scenario(args.scenario, [*SCENARIO_DEFAULTS, *args.set], seed=args.seed)
     if scenario.sim.path != "shuttle":
         raise ScenarioError(
@@ -261,21 +281,31 @@ def run(args: EstimationArgs) -> dict:
                 f"base started cruising ({cruises[0][0]:.2f} s); let the base rest longer"
             )
     write_log(runs, out / "log.csv")
+    delayed = next((r for r in runs if r.method != "oracle"), runs[0])  # the oracle's camera has no delay
     per_method = {r.method: method_metrics(r) for r in runs}
     metrics = {
         "rms_error_mm": {m: v["rms_error_mm"] for m, v in per_method.items()},
+        "rms_error_calibrated_mm": {m: v["rms_error_calibrated_mm"] for m, v in per_method.items()},
         "max_error_mm": {m: v["max_error_mm"] for m, v in per_method.items()},
         "methods": per_method,
         "seed": scenario.seed,
         "duration_s": args.duration,
         "hold_m": list(args.hold),
-        "camera_delay_s": runs[0].camera_delay,
+        "camera_delay_s": delayed.camera_delay,
+        # Drawn per episode (sim.camera.position_bias, yaw_bias), the same for every method: no filter
+        # can tell it from the pose, so rms_error_calibrated_mm takes out the error it explains.
+        "camera_offset": {
+            "x_mm": 1000 * float(runs[0].camera_offset[0]),
+            "y_mm": 1000 * float(runs[0].camera_offset[1]),
+            "yaw_mrad": 1000 * float(runs[0].camera_offset[2]),
+        },
         "camera_rate_hz": scenario.sim.camera.rate,
         "path": {"kind": "shuttle", **dataclasses.asdict(scenario.sim.shuttle)},
         "cruises_s": [list(c) for c in cruises],
         "cruise_samples": int(np.sum(runs[0].rows[:, _CRUISE] > 0.5)),
         "sample_period_s": args.log_every * scenario.sim.control_period,
         "error": "TCP minus hold point in f1, x-y norm, true poses, over the cruises",
+        "error_calibrated": "the same less the share the camera's calibration offset explains (offset_x, offset_y)",
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     plot(runs, path, out / "estimation.png", metrics)
@@ -306,7 +336,8 @@ def plot(runs: list[MethodRun], path: ShuttlePath, file: pathlib.Path, metrics: 
     }  # fmt: skip
     for r in runs:
         t, (color, style) = r.rows[:, _T], styles[r.method]
-        label = f"{r.method} ({metrics['rms_error_mm'][r.method]:.1f} mm rms)"
+        rms, calibrated = metrics["rms_error_mm"][r.method], metrics["rms_error_calibrated_mm"][r.method]
+        label = f"{r.method} ({rms:.1f} mm rms, {calibrated:.1f} without the camera offset)"
         axes[0].plot(t, 1000 * r.rows[:, _EX], color=color, ls=style, lw=1.2, label=label)
         axes[1].plot(t, 1000 * r.rows[:, _EY], color=color, ls=style, lw=1.2)
         axes[2].plot(t, r.rows[:, _VX], color=color, lw=0.8)
@@ -358,14 +389,19 @@ def main(argv: list[str] | None = None) -> int:
             return exit_codes.BAD_INPUT
     if args.quiet:
         return exit_codes.OK
-    print(f"{'method':<18} {'rms mm':>8} {'max mm':>8} {'base pos rms mm':>16} {'base vel rms mm/s':>18}")
+    header = ("method", "rms mm", "calibrated", "max mm", "base pos rms mm", "base vel rms mm/s")
+    print(f"{header[0]:<18} {header[1]:>8} {header[2]:>10} {header[3]:>8} {header[4]:>16} {header[5]:>18}")
     for method, values in metrics["methods"].items():
         print(
-            f"{method:<18} {values['rms_error_mm']:8.2f} {values['max_error_mm']:8.2f} "
-            f"{values['rms_base_position_error_mm']:16.2f} {values['rms_base_velocity_error_mm_s']:18.2f}"
+            f"{method:<18} {values['rms_error_mm']:8.2f} {values['rms_error_calibrated_mm']:10.2f} "
+            f"{values['max_error_mm']:8.2f} {values['rms_base_position_error_mm']:16.2f} "
+            f"{values['rms_base_velocity_error_mm_s']:18.2f}"
         )
+    offset = metrics["camera_offset"]
     print(
-        f"camera delay {1000 * metrics['camera_delay_s']:.0f} ms, {metrics['cruise_samples']} cruise samples per method"
+        f"camera delay {1000 * metrics['camera_delay_s']:.0f} ms (oracle: 0), calibration offset "
+        f"({offset['x_mm']:.1f} mm, {offset['y_mm']:.1f} mm, {offset['yaw_mrad']:.1f} mrad) "
+        f"(calibrated: the rms without it), {metrics['cruise_samples']} cruise samples per method"
     )
     print(f"results in {metrics['out']}")
     return exit_codes.OK
