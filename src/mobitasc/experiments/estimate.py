@@ -44,6 +44,7 @@ import tyro
 from mobitasc.errors import MobitascError
 from mobitasc.estimation.config import ConfigError, EstimatorConfig
 from mobitasc.estimation.filter import BaseEstimator, BaseState, EstimatorStats, estimate_row, usable_reading
+from mobitasc.estimation.model import PSI
 from mobitasc.estimation.oosm import OOSM_METHODS
 from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator, reestimate
 from mobitasc.experiments import arguments as common
@@ -208,13 +209,24 @@ def _estimates(args: EstimateArgs, stats: EstimatorStats) -> tuple[_Counted, Ite
     return readings, (iter(()) if first is None else itertools.chain((first,), states))
 
 
+class FilterFault(RuntimeError):
+    """The filter's covariance lost positive variances: the estimates from there on mean nothing."""
+
+
 def _write(out: pathlib.Path, states: Iterator[BaseState]) -> int:
-    """Write the estimates as they come; how many. A failure midway removes what was written."""
+    """Write the estimates as they come; how many. Bad input midway removes what was written; a
+    :class:`FilterFault` keeps the estimates before it."""
     count = 0
 
     def counted():
         nonlocal count
         for state in states:
+            cov = state.covariance
+            if not min(cov[0, 0], cov[1, 1], cov[PSI, PSI]) >= 0.0:  # NaN too
+                raise FilterFault(
+                    f"the filter's covariance has a negative variance at t={state.t:.6f} s; "
+                    f"{count} estimates before it written to {str(out)!r}"
+                )
             count += 1
             yield state
 
@@ -223,6 +235,8 @@ def _write(out: pathlib.Path, states: Iterator[BaseState]) -> int:
             write_estimates(out, (estimate_row(state) for state in counted()))
         else:
             write_estimate_bag(out, counted())
+    except FilterFault:
+        raise
     except Exception:
         if out.is_dir():  # a bag this command made (an existing --out is refused for a bag)
             shutil.rmtree(out, ignore_errors=True)
@@ -248,6 +262,9 @@ def main(argv: list[str]) -> int:
     except MobitascError as error:  # a bad row further down the input: nothing is left written
         print(f"mobitasc estimate: {error}", file=sys.stderr)
         return 2
+    except FilterFault as error:  # a runtime fault, not the input's: said, not raised
+        print(f"mobitasc estimate: {error}", file=sys.stderr)
+        return 1
     except OSError as error:
         print(f"mobitasc estimate: --out {str(args.out)!r}: {error.strerror or error}", file=sys.stderr)
         return 2
