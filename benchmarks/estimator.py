@@ -9,13 +9,23 @@ Median microseconds per call, measured on a synthetic 100 Hz IMU / 20 Hz wheel s
   the newest node, fused by rewind/replay or by Al1.
 * ``filterpy_imu_step_us``: the same model and IMU step written against FilterPy's
   ``ExtendedKalmanFilter`` (predict + update), in the same run.
+
+And ``mobitasc estimate`` end to end, in a process of its own, on a 1e6-line LOG.csv written into a
+temporary directory (a base standing still, 100 Hz IMU, 20 Hz wheels, 3 Hz camera 200 ms late):
+``stream_1e6_s``, its wall-clock seconds (start-up included), and ``stream_1e6_mb``, its peak
+resident memory in MB.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import pathlib
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -24,6 +34,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from mobitasc.estimation import BaseEstimator, EstimatorConfig
 from mobitasc.estimation.model import N_STATES, PSI, Discretization, initial_covariance, measurement_noise
 from mobitasc.interface import Measurement
+from mobitasc.io.logs.sensor_log import write_sensor_log
 
 T = 0.01
 LAGS = (10, 30, 100)
@@ -114,6 +125,43 @@ def filterpy_imu_step_us(config: EstimatorConfig, steps: int = 20000) -> float:
     return 1e6 * statistics.median(times[1000:])
 
 
+def stream_1e6(lines: int = 1_000_000) -> tuple[float, float]:
+    """(seconds, peak MB) of ``mobitasc estimate LOG.csv --out EST.csv`` over a ``lines``-line log."""
+
+    def standing_base(rng):
+        # A base at rest, so that the filter's covariance stays sound over the log's 8000 s; the
+        # filter does the same work per reading whatever the motion.
+        pending, k = [], 0
+        while True:
+            k += 1  # 10 ms ticks: times from integers, so that the arrival order is exact
+            yield Measurement("imu", k * 0.01, k * 0.01, rng.normal(0.0, (0.05, 0.05, 0.005)))
+            if k % 5 == 0:
+                yield Measurement("wheel", k * 0.01, k * 0.01, rng.normal(0.0, 0.01, 3))
+            if k % 33 == 4:
+                pending.append(Measurement("camera", k * 0.01, (k + 20) * 0.01, rng.normal((1.0, 0.5, 0.3), 0.003)))
+            while pending and pending[0].t_arrival <= k * 0.01:
+                yield pending.pop(0)
+
+    report_peak = (
+        "import resource, sys; from mobitasc.cli import main; code = main(sys.argv[1:]); "
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(code)"
+    )
+    sources = pathlib.Path(__file__).resolve().parents[1] / "src"  # this checkout's, as the benchmark's imports
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(sources), os.environ.get("PYTHONPATH", "")])}
+    with tempfile.TemporaryDirectory() as folder:
+        log, out = pathlib.Path(folder) / "log.csv", pathlib.Path(folder) / "est.csv"
+        readings = standing_base(np.random.default_rng(0))
+        write_sensor_log(log, (next(readings) for _ in range(lines)))
+        command = [sys.executable, "-c", report_peak, "estimate", str(log), "--out", str(out), "-q"]
+        start = time.perf_counter()
+        result = subprocess.run(command, capture_output=True, text=True, env=env)
+        seconds = time.perf_counter() - start
+    if result.returncode != 0:
+        raise RuntimeError(f"mobitasc estimate failed ({result.returncode}): {result.stderr.strip()}")
+    peak = int(result.stdout.split()[-1])  # ru_maxrss: KiB on Linux, bytes on macOS
+    return seconds, peak / (2**20 if sys.platform == "darwin" else 1024)
+
+
 def main() -> None:
     config = EstimatorConfig()
     result = {"imu_step_us": imu_step_us(config)}
@@ -121,9 +169,11 @@ def main() -> None:
         for lag in LAGS:
             result[f"{method}_us_lag{lag}"] = camera_us(config, method, lag)
     result["filterpy_imu_step_us"] = filterpy_imu_step_us(config)
+    result["stream_1e6_s"], result["stream_1e6_mb"] = stream_1e6()
     result = {key: round(value, 2) for key, value in result.items()}
     for key, value in result.items():
-        print(f"{key:>22}: {value:9.2f} us")
+        unit = "s" if key.endswith("_s") else "MB" if key.endswith("_mb") else "us"
+        print(f"{key:>22}: {value:9.2f} {unit}")
     print(json.dumps(result))
 
 
