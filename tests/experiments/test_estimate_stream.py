@@ -104,6 +104,11 @@ def test_config_may_be_a_scenario_file(tmp_path, log):
         assert mobitasc_main(["estimate", str(path), "--config", str(scenario), "--out", str(out), *extra]) == 0
         expected = estimate_log(read_log(path), method, config)
         np.testing.assert_array_equal(np.genfromtxt(out, delimiter=",", skip_header=1), np.array(expected))
+    scenario.write_text("estimator_method: ignore_camera\n")
+    out = tmp_path / "ignore_camera.csv"
+    assert mobitasc_main(["estimate", str(path), "--config", str(scenario), "--out", str(out)]) == 0
+    expected = estimate_log(read_log(path), "ignore_camera")
+    np.testing.assert_array_equal(np.genfromtxt(out, delimiter=",", skip_header=1), np.array(expected))
 
 
 def _standing_base(lines: int):

@@ -24,8 +24,8 @@ rejected as too old. A run's directory is read whole (its tracker replays cycle 
 
 The estimator's settings are :class:`~mobitasc.estimation.config.EstimatorConfig`'s defaults, the
 same as ``mobitasc run``'s and ``mobitasc experiment``'s, or a run's own; ``--config FILE`` replaces
-them with a flat file of estimator keys or a scenario file's ``estimator`` block (and its
-``estimator_method``, unless ``--method`` is given).
+them with a flat file of estimator keys or, from a scenario file (one with an ``estimator`` block
+or ``estimator_method``), its block and its method (unless ``--method`` is given).
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def _settings(args: EstimateArgs, run: RunEstimator) -> tuple[str, EstimatorConf
     method, config = run.method, run.config
     if args.config is not None:
         document = read_settings(args.config, "estimator config", ConfigError)
-        if isinstance(document, dict) and "estimator" in document:
+        if isinstance(document, dict) and {"estimator", "estimator_method"} & set(document):  # a scenario file
             from mobitasc.experiments.scenario import load_scenario  # the simulator's import, only when needed
 
             scenario = load_scenario(args.config)
