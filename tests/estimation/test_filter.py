@@ -66,8 +66,13 @@ def in_order_reference(measurements, until, model=None):
     return run(sorted(arrived, key=lambda m: m.t_capture), model=model, config=UNGATED)
 
 
-# The frozen-yaw model does not match data from a turning truth: switch its gate off.
-UNGATED = EstimatorConfig(gate_probability=1.0)
+# The frozen-yaw model does not match data from a turning truth: switch its gate off. The Al1 studies'
+# figures were measured with this noise (the estimator's defaults before the in-motion ones).
+STUDY_NOISE = dict(
+    q_ba=1e-6, q_bomega=1e-8, sigma_accel=0.05, sigma_gyro=0.005, sigma_wheel_v=0.01, sigma_wheel_omega=0.01,
+    sigma_camera_psi=0.01,
+)  # fmt: skip
+UNGATED = EstimatorConfig(gate_probability=1.0, **STUDY_NOISE)
 
 
 @pytest.mark.parametrize("model", [FrozenYawModel(), PlanarBaseModel()], ids=["linear", "paper"])
@@ -314,7 +319,8 @@ def test_al1_wraps_yaw_across_pi():
 
 
 def test_out_of_order_arrival_within_a_sensor_equals_in_order():
-    log = simulate(CONFIG, 2.0, np.random.default_rng(8), camera_delay_steps=300)
+    config = EstimatorConfig(**STUDY_NOISE)  # Al1's bound below was measured with this noise
+    log = simulate(config, 2.0, np.random.default_rng(8), camera_delay_steps=300)
     shuffled = list(log.measurements)
     # Swap neighbouring IMU samples and let every wheel sample arrive three IMU samples late.
     for i in range(0, len(shuffled) - 1, 7):
@@ -322,14 +328,14 @@ def test_out_of_order_arrival_within_a_sensor_equals_in_order():
     wheels = [i for i, m in enumerate(shuffled) if m.sensor == "wheel"]
     for i in reversed(wheels):
         shuffled.insert(min(i + 4, len(shuffled)), shuffled.pop(i))
-    estimator = run(shuffled)
+    estimator = run(shuffled, config=config)
     assert estimator.stats.total_rejected() == 0 and estimator.stats.out_of_sequence > 40
-    reference = run(sorted(log.measurements, key=lambda m: m.t_capture))
+    reference = run(sorted(log.measurements, key=lambda m: m.t_capture), config=config)
     t = reference.time
     dx, dp = deviation(estimator.estimate(t), reference.estimate(t))
     assert dx < 1e-9 and dp < 1e-9
     # Al1 retrodicts the late IMU and wheel samples too: close, not exact.
-    dx, _ = deviation(run(shuffled, "al1").estimate(t), reference.estimate(t))
+    dx, _ = deviation(run(shuffled, "al1", config=config).estimate(t), reference.estimate(t))
     assert dx < 0.5
 
 
@@ -349,6 +355,7 @@ def test_rejections_are_counted_with_reasons_and_leave_the_state_unchanged():
         (Measurement("camera", 2.9, 3.0, np.array([1.0, np.nan, 0.5])), "non_finite"),
         (Measurement("imu", math.inf, 3.0, np.zeros(3)), "non_finite"),
         (Measurement("camera", 2.9, 3.0, np.array([1e100, 2.0, 0.5])), "out_of_range"),
+        (imu(0.01 * 300), "duplicate"),
         (Measurement("camera", 2.45, 3.0, np.array([1.0, 2.0, 0.5])), "too_old"),
         (Measurement("camera", 2.9, 3.0, np.array([11.0, 2.0, 0.5])), "gated"),
     ]
@@ -360,10 +367,10 @@ def test_rejections_are_counted_with_reasons_and_leave_the_state_unchanged():
     np.testing.assert_array_equal(after.covariance, before.covariance)
     stats = estimator.stats
     assert stats.rejected == {
-        "unknown_sensor": 1, "bad_shape": 2, "non_finite": 2, "out_of_range": 1, "too_old": 1, "gated": 1,
-        "camera_ignored": 0, "numerical": 0,
+        "unknown_sensor": 1, "bad_shape": 2, "non_finite": 2, "out_of_range": 1, "duplicate": 1, "too_old": 1,
+        "gated": 1, "camera_ignored": 0, "numerical": 0, "before_start": 0,
     }  # fmt: skip
-    assert stats.rejected_by_sensor == {"lidar": 1, "imu": 2, "wheel": 1, "camera": 4}
+    assert stats.rejected_by_sensor == {"lidar": 1, "imu": 3, "wheel": 1, "camera": 4}
     # Inside the 0.5 s window a frame is fused; the history was pruned many times on the way.
     assert estimator.push(Measurement("camera", 2.55, 3.0, np.array([1.0, 2.0, 0.5])))
     assert estimator.oldest_time() == pytest.approx(2.5)

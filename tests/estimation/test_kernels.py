@@ -1,6 +1,6 @@
-"""Each estimator kernel against its numpy definition on random inputs, and the compiled predict and
-update against the textbook products written out with np.dot, bit for bit (what the compiled path
-computed before the definitions existed)."""
+"""Each estimator kernel against its numpy definition on random inputs, the compiled predict against
+the textbook products written out with np.dot, bit for bit (what the compiled path computed before
+the definitions existed), and the update's Joseph form against P - K S K' and through huge gains."""
 
 import math
 
@@ -14,6 +14,7 @@ from mobitasc.estimation.model import (
     PSI,
     Discretization,
     PlanarBaseModel,
+    measure,
     noise_kernel,
     noise_matrix,
     transition_kernel,
@@ -43,7 +44,8 @@ def _update(step, code, x, P, z, gate):
     (r0, r1, r2), jacobian_t = PlanarBaseModel().residual(code, x, z)
     n0, n1, n2 = EkfCore(EstimatorConfig(), PlanarBaseModel()).noise_variances[code]
     pht, s, gain = np.empty((N, 3)), np.empty((3, 3)), np.empty((N, 3))
-    d2, applied = step(r0, r1, r2, jacobian_t.copy(), n0, n1, n2, gate, x, P, pht, s, gain, np.empty((N, N)))
+    scratch = np.empty((N, N)), np.empty((N, N))
+    d2, applied = step(r0, r1, r2, jacobian_t.copy(), n0, n1, n2, gate, x, P, pht, s, gain, *scratch)
     return d2, applied, x, P, pht, s
 
 
@@ -97,13 +99,14 @@ def test_singular_innovation_is_not_applied():
     for step in (ekf_update, ekf_update_kernel):
         (r0, r1, r2), jacobian_t = PlanarBaseModel().residual(0, x, [1.0, 0.0, 0.0])
         x_after, P_after = x.copy(), P.copy()
-        arrays = np.empty((N, 3)), np.empty((3, 3)), np.empty((N, 3)), np.empty((N, N))
+        arrays = np.empty((N, 3)), np.empty((3, 3)), np.empty((N, 3)), np.empty((N, N)), np.empty((N, N))
         assert step(r0, r1, r2, jacobian_t, 0.0, 0.0, 0.0, math.inf, x_after, P_after, *arrays) == (math.inf, False)
         assert not x_after.any() and not P_after.any()
 
 
 def test_compiled_steps_are_the_textbook_products_bit_for_bit():
-    """The kernels as they ran before: F x, (F P) F' + Q, and P -= (P H' S^-1)(P H')' by np.dot."""
+    """The predict kernel as it ran before: F x and (F P) F' + Q by np.dot, bit for bit; the update's
+    x += K r likewise, and its Joseph-form P equal to P - K S K' (as Al1's apply computes it) to rounding."""
     core = EkfCore(EstimatorConfig(), PlanarBaseModel())
     rng = np.random.default_rng(5)
     for _ in range(300):
@@ -124,4 +127,52 @@ def test_compiled_steps_are_the_textbook_products_bit_for_bit():
         applied_ref = core.apply(r, s_inv, x_ref, P_ref, gate=True)
         d2_k, applied, x_k, P_k, _, _ = _update(ekf_update_kernel, code, x1, P1, z, core.gate)
         assert applied == applied_ref and d2_k == core.last_mahalanobis2
-        assert np.array_equal(x_k, x_ref) and np.array_equal(P_k, P_ref)
+        assert np.array_equal(x_k, x_ref)
+        np.testing.assert_allclose(P_k, P_ref, rtol=0, atol=1e-9 * np.abs(P1).max())
+
+
+def _standard_form(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch, joseph):
+    """The update as it was: P -= K S K' (no Joseph form, no symmetrization)."""
+    pht[:] = P @ jacobian_t
+    S = jacobian_t.T @ pht + np.diag([n0, n1, n2])
+    K = pht @ np.linalg.inv(S)
+    x += K @ np.array([r0, r1, r2])
+    P -= K @ S @ K.T
+
+
+def _worst_after_huge_gains(step):
+    """Chains of 30 updates (IMU, wheel, camera in turn) of a state whose prior has three directions of
+    variance 1e4 to 1e12 (a first frame after a long silence) against the sensors' mm-level noise: the
+    most negative eigenvalue relative to the prior's largest, and the largest asymmetry."""
+    rng = np.random.default_rng(17)
+    model, core = PlanarBaseModel(), EkfCore(EstimatorConfig(), PlanarBaseModel())
+    worst, asymmetry = 0.0, 0.0
+    for _ in range(200):
+        truth, P = _state(rng)
+        P *= 1e-2
+        for _ in range(3):
+            u = rng.normal(size=N)
+            P += 10.0 ** rng.uniform(4, 12) * np.outer(u, u)
+        scale = np.linalg.eigvalsh(P).max()
+        x = truth + rng.normal(size=N)
+        for k in range(30):
+            code = k % 3
+            z = measure(code, truth) + np.sqrt(core.noise_variances[code]) * rng.normal(size=3)
+            (r0, r1, r2), jacobian_t = model.residual(code, x, z)
+            arrays = np.empty((N, 3)), np.empty((3, 3)), np.empty((N, 3)), np.empty((N, N)), np.empty((N, N))
+            step(r0, r1, r2, jacobian_t.copy(), *core.noise_variances[code], math.inf, x, P, *arrays)
+            asymmetry = max(asymmetry, np.abs(P - P.T).max())
+            worst = min(worst, np.linalg.eigvalsh(0.5 * (P + P.T)).min() / scale)
+    return worst, asymmetry
+
+
+@pytest.mark.parametrize("step", [ekf_update, ekf_update_kernel], ids=["definition", "kernel"])
+def test_the_update_keeps_the_covariance_symmetric_positive_semi_definite_through_huge_gains(step):
+    worst, asymmetry = _worst_after_huge_gains(step)
+    assert asymmetry == 0.0 and worst > -1e-11  # rounding of the prior's scale, no more
+
+
+def test_the_standard_form_fails_that_check():
+    """What the check guards against: P - K S K' cancels to eigenvalues far below zero, asymmetric."""
+    worst, asymmetry = _worst_after_huge_gains(_standard_form)
+    assert worst < -1.0 and asymmetry > 1.0

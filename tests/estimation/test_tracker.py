@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from mobitasc.estimation import BaseEstimator, EstimatorConfig
+from mobitasc.estimation.model import SENSOR_CODES
+from mobitasc.estimation.start import camera_start
 from mobitasc.estimation.synthetic import simulate
 from mobitasc.estimation.tracker import EstimatorTracker, smooth_pose, smooth_pose_kernel
 from mobitasc.interface import Feedback, Measurement
@@ -31,12 +33,23 @@ def log():
     return simulate(EstimatorConfig(), 3.0, np.random.default_rng(5), initial_pose=(0.4, 0.2, 3.1))
 
 
+def _started_by_hand(config, frame, arrived):
+    """The measured start on ``frame`` from the readings that arrived before it, then those captured after it."""
+    readings = [(m.t_capture - frame.t_capture, SENSOR_CODES[m.sensor], list(m.values)) for m in arrived]
+    start = camera_start(config, 0.0, list(frame.values), readings)
+    estimator = BaseEstimator(config, "replay", None, frame.t_capture, initial_state=start)
+    for m in arrived:
+        if m.t_capture >= frame.t_capture:
+            estimator.push(m)
+    return estimator
+
+
 def test_the_tracker_gives_what_the_estimator_gives_used_directly(log):
     config, period, smoothing = EstimatorConfig(), 0.01, 0.3
     tracker = EstimatorTracker(config, "replay", DT, smoothing, period=period)
     estimator, next_refresh, chi_u, chi_u_dot, estimate = None, 0.0, None, np.zeros(3), None
     gain = DT / smoothing
-    refreshes = 0
+    refreshes, arrived = 0, []
     for feedback in _cycles(log.measurements, 3.0):
         tracker.update(feedback)
         # By hand: start on the first camera frame, push the rest, predict every period, smooth.
@@ -44,8 +57,9 @@ def test_the_tracker_gives_what_the_estimator_gives_used_directly(log):
             if estimator is not None:
                 estimator.push(m)
             elif m.sensor == "camera":
-                estimator = BaseEstimator(config, "replay", tuple(m.values), m.t_capture)
-                chi_u, estimate = np.array(m.values, float), np.array(m.values, float)
+                estimator = _started_by_hand(config, m, arrived)
+            else:
+                arrived.append(m)
         if estimator is None:
             assert not tracker.started and not tracker.refreshed
             continue
@@ -56,37 +70,47 @@ def test_the_tracker_gives_what_the_estimator_gives_used_directly(log):
             next_refresh = feedback.time + period
             refreshes += 1
             assert tracker.refreshed and tracker.state.t == feedback.time
-            np.testing.assert_array_equal(tracker.acceleration, state.acceleration)
-            assert tracker.pose_sigma == math.sqrt(max(state.covariance[0, 0], state.covariance[1, 1]))
+            np.testing.assert_allclose(tracker.acceleration, state.acceleration, rtol=0, atol=1e-9)
+            assert tracker.pose_sigma == pytest.approx(math.sqrt(max(state.covariance[0, 0], state.covariance[1, 1])))
         else:
             assert not tracker.refreshed
-        error = estimate - chi_u
-        error[2] = wrap_angle(float(error[2]))
-        chi_u = chi_u + chi_u_dot * DT + gain * (error - chi_u_dot * DT)
-        np.testing.assert_array_equal(tracker.estimate, estimate)
-        np.testing.assert_array_equal(tracker.chi_u_dot, chi_u_dot)
-        np.testing.assert_allclose(tracker.chi_u, chi_u, rtol=0, atol=1e-12)
+        if chi_u is None:
+            chi_u = estimate.copy()  # the start cycle: chi_u is the first estimate
+        else:
+            error = estimate - chi_u
+            error[2] = wrap_angle(float(error[2]))
+            chi_u = chi_u + chi_u_dot * DT + gain * (error - chi_u_dot * DT)
+        # Times relative to another first stamp round differently: equal to 1e-9, not bit for bit.
+        np.testing.assert_allclose(tracker.estimate, estimate, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(tracker.chi_u_dot, chi_u_dot, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(tracker.chi_u, chi_u, rtol=0, atol=1e-9)
     assert tracker.started and refreshes > 100
     assert tracker.estimator.stats.accepted == estimator.stats.accepted
 
 
 def test_without_smoothing_chi_u_is_the_estimate_and_late_readings_catch_up(log):
-    tracker = EstimatorTracker(EstimatorConfig(), "replay", DT, pose_smoothing=0.0, period=0.0, catch_up=True)
+    tracker = EstimatorTracker(EstimatorConfig(), "replay", DT, pose_smoothing=0.0, period=0.0)
     cycles = _cycles(log.measurements, 3.0)
     first = next(m for f in cycles for m in f.measurements if m.sensor == "camera")
     # Readings captured after the first frame that arrived before it: the frame is 0.3 s late.
-    early = [m for m in log.measurements if m.t_arrival < first.t_arrival and m.t_capture >= first.t_capture]
-    assert len(early) > 20
+    arrived = [m for m in log.measurements if m.t_arrival < first.t_arrival]
+    assert sum(m.t_capture >= first.t_capture for m in arrived) > 20
     for feedback in cycles:
         tracker.update(feedback)
         if tracker.started:
             assert tracker.refreshed
             np.testing.assert_array_equal(tracker.chi_u, tracker.estimate)
-    direct = BaseEstimator(EstimatorConfig(), "replay", tuple(first.values), first.t_capture)
-    for m in [*early, *(m for m in log.measurements if m.t_arrival > first.t_arrival and m.t_arrival <= 3.0)]:
-        direct.push(m)
+    direct = _started_by_hand(EstimatorConfig(), first, arrived)
+    for m in log.measurements:
+        if first.t_arrival < m.t_arrival <= 3.0:
+            direct.push(m)
     assert tracker.estimator.stats.accepted == direct.stats.accepted
-    np.testing.assert_array_equal(tracker.estimate[:2], direct.estimate(cycles[-1].time).position)
+    np.testing.assert_allclose(tracker.estimate[:2], direct.estimate(cycles[-1].time).position, rtol=0, atol=1e-9)
+    # Without catch-up the readings captured after the frame but arrived before it count as before the start.
+    without = EstimatorTracker(EstimatorConfig(), "replay", DT, pose_smoothing=0.0, period=0.0, catch_up=False)
+    for feedback in cycles:
+        without.update(feedback)
+    assert without.estimator.stats.rejected["before_start"] == len(arrived)
 
 
 def test_the_smoothing_kernel_equals_its_definition_across_the_yaw_wrap():

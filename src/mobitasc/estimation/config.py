@@ -7,6 +7,11 @@ writes Q = G Q' G' with Q' = diag(q_a, q_ba, q_omega, q_bomega); here Q' holds t
 parameters as PSDs and Q is its exact integral over the step (see :mod:`mobitasc.estimation.model`).
 Measurement noise is a standard deviation per measured component.
 
+The defaults are one set for service bases up to 1.5 m/s and 1 rad/s that also serves the simulated
+robot (mobitasc.sim.sensors): each noise is the simulated sensor's at most 2.5 times over (the
+simulator's are a good industrial base's), so the filter neither trusts a real base's slipping
+wheels too much nor throws away most of the simulated ones' precision. docs/results.md measures them.
+
 Load from YAML (a flat mapping of the keys below) with :meth:`EstimatorConfig.from_yaml`; unknown
 keys and out-of-range values raise :class:`ConfigError` naming the key and the allowed range.
 """
@@ -41,21 +46,26 @@ class EstimatorConfig:
 
     # Process noise PSDs (paper's Q'). The acceleration (yaw rate) is a random walk whose standard
     # deviation grows as sqrt(q t): the defaults let a base reach about 0.5 m/s^2 (0.2 rad/s) of
-    # unforeseen change over five seconds, the service-base figures of the robot notes.
+    # unforeseen change over five seconds, the service-base figures of the robot notes. The bias
+    # walks are the simulated IMU's (0.002 m/s^2/sqrt(s), 0.0002 rad/s/sqrt(s)), squared.
     q_a: float = _positive(0.05, "m^2/s^5", "PSD of the jerk of the world-frame acceleration")
-    q_ba: float = _positive(1e-6, "(m/s^2)^2/s", "PSD of the accelerometer bias random walk's rate")
+    q_ba: float = _positive(4e-6, "(m/s^2)^2/s", "PSD of the accelerometer bias random walk's rate")
     q_omega: float = _positive(0.01, "rad^2/s^3", "PSD of the angular acceleration")
-    q_bomega: float = _positive(1e-8, "(rad/s)^2/s", "PSD of the gyro bias random walk's rate")
+    q_bomega: float = _positive(4e-8, "(rad/s)^2/s", "PSD of the gyro bias random walk's rate")
 
-    # Measurement noise standard deviations (paper's Q_e, as square roots).
-    sigma_accel: float = _positive(0.05, "m/s^2", "accelerometer noise, each axis")
-    sigma_gyro: float = _positive(0.005, "rad/s", "gyro yaw-rate noise")
-    sigma_wheel_v: float = _positive(0.01, "m/s", "wheel-encoder body velocity noise, each axis")
-    sigma_wheel_omega: float = _positive(0.01, "rad/s", "wheel-encoder yaw-rate noise")
+    # Measurement noise standard deviations (paper's Q_e, as square roots). The simulated sensors
+    # read 0.02 m/s^2, 0.002 rad/s, about 1 mm/s and 2 mrad/s (four quantized wheels), 4 mm and
+    # 6 mrad (noise plus calibration offset); a real base's wheels slip by several mm/s.
+    sigma_accel: float = _positive(0.03, "m/s^2", "accelerometer noise, each axis")
+    sigma_gyro: float = _positive(0.003, "rad/s", "gyro yaw-rate noise")
+    sigma_wheel_v: float = _positive(0.0025, "m/s", "wheel-encoder body velocity noise, each axis")
+    sigma_wheel_omega: float = _positive(0.004, "rad/s", "wheel-encoder yaw-rate noise")
     sigma_camera_p: float = _positive(0.005, "m", "camera position noise, each axis")
-    sigma_camera_psi: float = _positive(0.01, "rad", "camera yaw noise")
+    sigma_camera_psi: float = _positive(0.008, "rad", "camera yaw noise")
 
-    # Initial standard deviations around the initial pose (velocity, acceleration, biases start at 0).
+    # Initial standard deviations of an estimator started from a given pose (velocity,
+    # acceleration and biases at 0). The measured start (mobitasc.estimation.start) takes the
+    # sensors' own noise for what it measures and these for the rest (the biases).
     init_sigma_p: float = _positive(0.05, "m", "initial position uncertainty")
     init_sigma_psi: float = _positive(0.05, "rad", "initial yaw uncertainty")
     init_sigma_v: float = _positive(0.05, "m/s", "initial velocity uncertainty")
@@ -72,11 +82,18 @@ class EstimatorConfig:
     gate_probability: float = bounded(
         0.9999, 0.0, 1.0, "", "innovation gate probability; 1 switches gating off", low_open=True
     )
-    # A camera or IMU whose every measurement has failed the gate for relock_s (of capture time) is
-    # taken to be right and the filter wrong (a drifted pose, a bias jump): the states it informs
-    # get back their initial uncertainty plus the last residual squared, and the gate lets it in
-    # again. 60 keeps a gated sensor out for good in practice.
+    # The gate is only as good as the covariance: while the position or yaw standard deviation is
+    # above these (after a re-anchoring, from a loose start) nothing is gated.
+    converged_sigma_p: float = _positive(0.1, "m", "position uncertainty below which the gate applies")
+    converged_sigma_psi: float = _positive(0.1, "rad", "yaw uncertainty below which the gate applies")
+    # A sensor whose every measurement has failed the gate for relock_s (of capture time) is taken
+    # to be right and the filter wrong (a drifted pose, a bias jump, a velocity gone stale): the
+    # states it informs get back their initial uncertainty plus the last residual squared, and the
+    # gate lets it in again. 60 keeps a gated sensor out for good in practice.
     relock_s: float = _duration(1.0, "how long a sensor fails the gate before the filter re-anchors on it")
+    # No measurement for longer than this (a stopped log, a dead link) and the estimate is stale:
+    # the filter resets and starts again from what its sensors say (logged, counted).
+    max_gap_s: float = _duration(2.0, "the longest silence the filter predicts across")
 
     def __post_init__(self):
         check_fields(self, "estimator", ConfigError)

@@ -6,6 +6,10 @@ and :meth:`EkfCore.update` the model's residual plus one, doing the same BLAS pr
 :meth:`EkfCore.innovation` and :meth:`EkfCore.apply`, which Al1 uses. Each kernel stands beside
 its numpy definition, written as the equations (:mod:`mobitasc.jit`); the kernels' products stay
 ``np.dot``, which numba maps to the BLAS routines numpy calls.
+The update is Joseph's form, so that the covariance stays symmetric positive semi-definite through
+any gain (a first frame after a long gap, a re-anchored sensor); and the gate is applied only once
+the covariance says the filter has converged (``converged_sigma_p``, ``converged_sigma_psi``):
+before that its distances mean nothing.
 Every measurement has three components, so S is 3x3 and is inverted in closed form (cofactors),
 which is cheaper than any LAPACK call at this size.
 """
@@ -58,17 +62,20 @@ def _ekf_predict_loops(dt, f_stack, q_stack, psi, x0, P0, F, Q, scratch, x1, P1)
             P1[i, j] += Q[i, j]
 
 
-def ekf_update(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch) -> tuple[float, bool]:
+def ekf_update(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch, joseph) -> tuple[float, bool]:
     """Correct (x, P) in place by residual r with H' = ``jacobian_t`` and noise R = diag(n0, n1, n2).
 
     S = H P H' + R, d2 = r' S^-1 r; gated (nothing applied, (d2, False)) if d2 > gate, and
-    (inf, False) if S is not positive definite; otherwise K = P H' S^-1, x += K r, P -= K S K'.
+    (inf, False) if S is not positive definite; otherwise K = P H' S^-1, x += K r and, in Joseph's
+    form, P = (I - K H) P (I - K H)' + K R K', symmetrized: positive semi-definite whatever the
+    gain, where P - K S K' can cancel to a negative variance.
     P H' is left in ``pht``, H P H' in ``s`` and K in ``gain``.
     """
     r = np.array([r0, r1, r2])
     pht[:] = P @ jacobian_t
     s[:] = jacobian_t.T @ pht
-    S = s + np.diag([n0, n1, n2])
+    R = np.diag([n0, n1, n2])
+    S = s + R
     if not np.linalg.det(S) > 0.0:
         return math.inf, False
     S_inv = np.linalg.inv(S)
@@ -77,12 +84,14 @@ def ekf_update(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scr
         return d2, False
     gain[:] = pht @ S_inv
     x += gain @ r
-    P -= gain @ S @ gain.T
+    A = np.eye(x.size) - gain @ jacobian_t.T
+    P[:] = A @ P @ A.T + gain @ R @ gain.T
+    P[:] = 0.5 * (P + P.T)
     return d2, True
 
 
-def _ekf_update_loops(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch):
-    """ekf_update in one call: S inverted by cofactors, and P -= (P H' S^-1)(P H')', equal to K S K'."""
+def _ekf_update_loops(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch, joseph):
+    """ekf_update in one call: S inverted by cofactors, I - K H in ``joseph``, (I - K H) P in ``scratch``."""
     np.dot(P, jacobian_t, pht)
     np.dot(jacobian_t.T, pht, s)
     a, b, c, d, e, f = s[0, 0] + n0, s[0, 1], s[0, 2], s[1, 1] + n1, s[1, 2], s[2, 2] + n2
@@ -106,11 +115,20 @@ def _ekf_update_loops(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, ga
     for i in range(x.size):
         x[i] += dx[i]
     np.dot(pht, s_inv, gain)
-    np.dot(gain, pht.T, scratch)
+    np.dot(gain, jacobian_t.T, joseph)
     n = P.shape[0]
     for i in range(n):
         for j in range(n):
-            P[i, j] -= scratch[i, j]
+            joseph[i, j] = -joseph[i, j]
+        joseph[i, i] += 1.0
+    np.dot(joseph, P, scratch)
+    np.dot(scratch, joseph.T, P)
+    for i in range(n):
+        for j in range(i, n):
+            kr = gain[i, 0] * n0 * gain[j, 0] + gain[i, 1] * n1 * gain[j, 1] + gain[i, 2] * n2 * gain[j, 2]
+            value = 0.5 * (P[i, j] + P[j, i]) + kr
+            P[i, j] = value
+            P[j, i] = value
     return d2, True
 
 
@@ -133,10 +151,13 @@ class EkfCore:
         self.discretization = Discretization(config)
         self.noise_variances = measurement_noise(config).tolist()  # per sensor code, 3 variances
         self.gate = gate_threshold(config.gate_probability)
+        self._converged_variances = (config.converged_sigma_p**2, config.converged_sigma_psi**2)
+        self.converged = False
         n = N_STATES
         self.F = np.empty((n, n))
         self.Q = np.empty((n, n))
         self._nn = np.empty((n, n))
+        self._joseph = np.empty((n, n))
         self.pht = np.empty((n, 3))
         self._gain = np.empty((n, 3))
         self.s = np.empty((3, 3))
@@ -150,6 +171,22 @@ class EkfCore:
         # The kernel keeps the yaw state bounded; every yaw residual is wrapped, so this changes nothing else.
         disc = self.discretization
         _predict(dt, disc.transition_stack, disc.noise_stack, PSI, x0, P0, self.F, self.Q, self._nn, x1, P1)
+
+    def gate_for(self, P: np.ndarray, gate: bool) -> float:
+        """The gate threshold for an update of (x, P): infinite when not asked for or not converged.
+
+        Converged latches: once the position and yaw have been certain enough, a later rise of
+        their variance (dead reckoning without the camera) does not switch the gate off again;
+        only a start or a re-anchoring clears it (:attr:`converged`).
+        """
+        if not gate:
+            return math.inf
+        if not self.converged:
+            p2, psi2 = self._converged_variances
+            if P[0, 0] > p2 or P[1, 1] > p2 or P[PSI, PSI] > psi2:
+                return math.inf
+            self.converged = True
+        return self.gate
 
     def innovation(self, code: int, x: np.ndarray, P: np.ndarray, z) -> tuple[list, np.ndarray, list]:
         """Residual r, H' and S^-1 (as nested lists) of a measurement at (x, P); P H' is left in ``pht``."""
@@ -186,19 +223,25 @@ class EkfCore:
             n0,
             n1,
             n2,
-            self.gate if gate else math.inf,
+            self.gate_for(P, gate),
             x,
             P,
             self.pht,
             self.s,
             self._gain,
             self._nn,
+            self._joseph,
         )
         self.last_mahalanobis2 = d2
         return applied
 
     def apply(self, r: list, s_inv: list, x: np.ndarray, P: np.ndarray, gate: bool) -> bool:
-        """Kalman correction with the gain (P H') S^-1, P H' being the last :meth:`innovation`'s."""
+        """Kalman correction with the gain (P H') S^-1, P H' being the last :meth:`innovation`'s.
+
+        P H' here is a cross-covariance (Al1's P_xz), not P times a Jacobian, so Joseph's form does
+        not apply: P -= G (P H')' is symmetrized instead, and a variance it would drive below zero
+        makes the update count as numerically failed (nothing applied).
+        """
         if not s_inv:
             self.last_mahalanobis2 = math.inf
             return False
@@ -208,15 +251,20 @@ class EkfCore:
         w2 = s_inv[2][0] * r0 + s_inv[2][1] * r1 + s_inv[2][2] * r2
         d2 = r0 * w0 + r1 * w1 + r2 * w2
         self.last_mahalanobis2 = d2
-        if gate and d2 > self.gate:
+        if d2 > self.gate_for(P, gate):
             return False
         w = self._w
         w[0], w[1], w[2] = w0, w1, w2
         pht = self.pht
         np.dot(pht, w, out=self._dx)
-        x += self._dx
         self._sinv_arr[:] = s_inv
         np.dot(pht, self._sinv_arr, out=self._gain)
         np.dot(self._gain, pht.T, out=self._nn)
+        if (np.diagonal(P) < np.diagonal(self._nn)).any():
+            self.last_mahalanobis2 = math.inf
+            return False
+        x += self._dx
         P -= self._nn
+        P += P.T
+        P *= 0.5
         return True

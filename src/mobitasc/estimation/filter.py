@@ -19,28 +19,39 @@ Methods (``OOSM_METHODS``; hyphens are accepted for underscores):
   (t_arrival == t_capture); :func:`estimate_log` arranges that by feeding the whole log in capture
   order, i.e. it peeks at each frame before it would have arrived.
 
+Start: given ``initial_pose`` the filter starts there at ``initial_time``, at rest; with
+``initial_pose=None`` it waits for its first usable camera frame and starts at the frame's capture
+time from what the sensors say (:mod:`mobitasc.estimation.start`), then fuses the readings that
+arrived before the frame but were captured after it (``catch_up``). Readings it cannot use count
+as ``before_start``. A silence longer than ``max_gap_s`` resets it to that wait (logged, counted in
+``stats.resets``). Times are kept relative to the first stamp, subtracted in the stamp's own type,
+so epoch stamps given as Decimal or Fraction keep their resolution.
+
 Rejections never raise: :meth:`BaseEstimator.push` returns False and counts the reason in
 :attr:`BaseEstimator.stats` (``unknown_sensor``, ``bad_shape``, ``non_finite``, ``out_of_range``
-(a value beyond ``MAX_READING``), ``too_old``, ``gated``, ``camera_ignored``, ``numerical``).
+(a value beyond ``MAX_READING``), ``duplicate`` (the same sensor, capture time and values as one
+already taken), ``too_old``, ``gated``, ``camera_ignored``, ``numerical``, ``before_start``).
 
 The innovation gate keeps outliers out, but it would also keep a sensor out for good once the
-filter has drifted from it (odometry slip against the camera, an IMU bias jump). A camera or IMU
-gated without a break for ``relock_s`` re-anchors the filter: the states it informs (camera:
-position, velocity, yaw; IMU: its biases) get back their initial variance plus the residual
-squared, and its next measurement passes the gate (counted in ``stats.reanchored``). The wheels do
-not re-anchor: odometry at odds with the camera is what slip looks like, and the camera wins; nor
-does the camera under ``apply_as_current``, whose frames fail the gate by their uncompensated delay.
+filter has drifted from it (a pose drifted from the camera, an IMU bias jump, a velocity the
+wheels no longer confirm). A sensor gated without a break for ``relock_s`` re-anchors the filter:
+the states it informs (camera: position, velocity, yaw; IMU: its biases; wheels: velocity and yaw
+rate) get back their initial variance plus the residual squared, and its next measurement passes
+the gate (counted in ``stats.reanchored``). The camera under ``apply_as_current`` does not: its
+frames fail the gate by their uncompensated delay.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Iterable
 from typing import NamedTuple
 
 import numpy as np
 
+from mobitasc.errors import EstimatorError
 from mobitasc.estimation.config import EstimatorConfig
 from mobitasc.estimation.ekf import EkfCore
 from mobitasc.estimation.model import (
@@ -50,10 +61,12 @@ from mobitasc.estimation.model import (
     OMEGA,
     PSI,
     SENSOR_CODES,
+    WHEEL,
     PlanarBaseModel,
     initial_covariance,
 )
 from mobitasc.estimation.oosm import OOSM_METHODS, REANCHOR, Al1, History, reanchor, replay
+from mobitasc.estimation.start import Reading, camera_start, measured_start, shift_start
 from mobitasc.interface import Measurement
 from mobitasc.spatial import wrap_angle
 
@@ -62,8 +75,11 @@ from mobitasc.spatial import wrap_angle
 SAME_TIME = 1e-9
 
 REJECTION_REASONS = (
-    "unknown_sensor", "bad_shape", "non_finite", "out_of_range", "too_old", "gated", "camera_ignored", "numerical",
+    "unknown_sensor", "bad_shape", "non_finite", "out_of_range", "duplicate", "too_old", "gated", "camera_ignored",
+    "numerical", "before_start",
 )  # fmt: skip
+
+_LOG = logging.getLogger(__name__)
 
 # No reading of a base on a floor comes near this (m, m/s, m/s^2, rad, rad/s): a larger one is a
 # corrupt value, and its square (in a residual, a re-anchored variance) would swamp the covariance.
@@ -71,10 +87,11 @@ MAX_READING = 1e6
 
 EST_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "sx", "sy", "spsi")
 
-# The states a re-anchoring sensor resets, and which residual component (or none) widens each.
+# The states a re-anchoring sensor resets, and the residual components whose squares widen each.
 _ANCHORED = {
-    CAMERA: ((0, 1, 2, 3, PSI), (0, 1, None, None, 2)),  # position, velocity, yaw
-    IMU: ((6, 7, 10), (0, 1, 2)),  # accelerometer and gyro biases (body frame, like the residual)
+    CAMERA: ((0, 1, 2, 3, PSI), ((0,), (1,), (), (), (2,))),  # position, velocity, yaw
+    IMU: ((6, 7, 10), ((0,), (1,), (2,))),  # accelerometer and gyro biases (body frame, like the residual)
+    WHEEL: ((2, 3, OMEGA), ((0, 1), (0, 1), (2,))),  # world-frame velocity from a body-frame residual
 }
 
 
@@ -100,6 +117,9 @@ class EstimatorStats:
     rejected_by_sensor: dict[str, int] = dataclasses.field(default_factory=dict)
     out_of_sequence: int = 0  # accepted measurements that arrived after a later-captured one
     reanchored: dict[str, int] = dataclasses.field(default_factory=dict)  # re-anchorings by sensor (module docstring)
+    starts: int = 0  # camera frames the filter started from (the first, and one after each reset)
+    resets: int = 0  # silences longer than max_gap_s, each followed by a wait for a new start
+    last_reset: str | None = None  # what the latest reset was, in words
     last_rejection: str | None = None  # what the latest rejection was, in words
 
     def total_rejected(self) -> int:
@@ -119,6 +139,20 @@ def normalize_method(method: str) -> str:
     return name
 
 
+def seconds_after(t, epoch) -> float:
+    """t - epoch as a float, subtracted in the stamps' own type: Decimal or Fraction epoch stamps stay exact."""
+    try:
+        return float(t - epoch)
+    except TypeError:  # a float stamp against a Decimal epoch, or the other way round
+        return float(t) - float(epoch)
+
+
+def _finite_time(t) -> float:
+    if not math.isfinite(t):
+        raise ValueError(f"initial_time must be a finite number of seconds, got {t!r}")
+    return t
+
+
 def _finite_triple(name: str, values) -> tuple[float, float, float]:
     try:
         out = tuple(float(v) for v in values)
@@ -133,8 +167,10 @@ class BaseEstimator:
     """The 11-state EKF of the base pose with out-of-sequence camera frames.
 
     ``initial_pose`` is (x, y, psi) at ``initial_time``; velocity, acceleration and biases start at
-    zero. The initial covariance is diagonal with the config's ``init_sigma_*``. ``model`` replaces
-    the measurement models (the default is the paper's :class:`PlanarBaseModel`).
+    zero, the covariance diagonal with the config's ``init_sigma_*``. ``initial_pose=None``: the
+    measured start on the first usable camera frame (module docstring), which ``initial_state``
+    (x, P at ``initial_time``, from :mod:`mobitasc.estimation.start`) replaces when given.
+    ``model`` replaces the measurement models (the default is the paper's :class:`PlanarBaseModel`).
     """
 
     def __init__(
@@ -144,24 +180,21 @@ class BaseEstimator:
         initial_pose=(0.0, 0.0, 0.0),
         initial_time: float = 0.0,
         model: PlanarBaseModel | None = None,
+        *,
+        initial_state: tuple[np.ndarray, np.ndarray] | None = None,
+        catch_up: bool = True,
     ):
         if not isinstance(config, EstimatorConfig):
             raise TypeError(f"config must be an EstimatorConfig, got {type(config).__name__}")
         self.config = config
         self.method = normalize_method(method)
-        x0, y0, psi0 = _finite_triple("initial_pose", initial_pose)
-        initial_time = float(initial_time)
-        if not math.isfinite(initial_time):
-            raise ValueError(f"initial_time must be a finite number of seconds, got {initial_time!r}")
+        self.catch_up = catch_up
         self._core = EkfCore(config, model if model is not None else PlanarBaseModel())
         self._al1 = Al1(self._core)
         self._replays = self.method != "al1"
         # Room for the window's nodes (100 Hz IMU, 20 Hz wheel, a few camera captures) twice over,
         # so that old nodes are dropped in bulk rather than every step.
         self._history = History(2 * (int(config.history_s * 130.0) + 16))
-        x = np.zeros(N_STATES)
-        x[0], x[1], x[PSI] = x0, y0, wrap_angle(psi0)
-        self._history.reset(initial_time, x, initial_covariance(config))
         self.stats = EstimatorStats()
         self._gated_since: dict[int, float] = {}  # capture time of the first gated measurement of a run, by sensor code
         # apply_as_current fuses frames at the wrong time: their residuals carry the delay, and
@@ -171,16 +204,46 @@ class BaseEstimator:
         self._initial_variance = {code: diagonal[list(states)] for code, (states, _) in _ANCHORED.items()}
         self._x = np.empty(N_STATES)
         self._p = np.empty((N_STATES, N_STATES))
+        self._seen: dict[tuple, float] = {}  # (code, t, z) of the window's measurements: duplicates
+        self._waiting: list[tuple[Reading, str]] = []  # readings before the start, in arrival order
+        self._epoch = None  # the first stamp; every time is kept relative to it
+        if initial_state is not None:
+            x, P = (np.array(a, dtype=float) for a in initial_state)
+            if x.shape != (N_STATES,) or P.shape != (N_STATES, N_STATES) or not np.isfinite(P).all():
+                raise ValueError(f"initial_state must be a finite ({N_STATES},) state and its covariance")
+            self._begin(self._relative(_finite_time(initial_time)), x, P)
+        elif initial_pose is not None:
+            x0, y0, psi0 = _finite_triple("initial_pose", initial_pose)
+            x = np.zeros(N_STATES)
+            x[0], x[1], x[PSI] = x0, y0, wrap_angle(psi0)
+            self._begin(self._relative(_finite_time(initial_time)), x, initial_covariance(config))
+
+    @property
+    def started(self) -> bool:
+        """Whether the filter runs (False while it waits for a camera frame to start from)."""
+        return self._history.n > 0
 
     @property
     def time(self) -> float:
-        """Time of the newest node (the latest capture time fused)."""
-        return float(self._history.last_time())
+        """Time of the newest node (the latest capture time fused); NaN before the start."""
+        return self._absolute(self._history.last_time()) if self.started else math.nan
 
     def oldest_time(self) -> float:
         """The earliest capture time a late measurement may have and still be fused."""
+        return self._absolute(self._oldest())
+
+    def _oldest(self) -> float:
         history = self._history
         return max(float(history.times[0]), float(history.last_time()) - self.config.history_s)
+
+    def _relative(self, t) -> float:
+        """A stamp as seconds after the first one (see :func:`seconds_after`)."""
+        if self._epoch is None:
+            self._epoch = t
+        return seconds_after(t, self._epoch)
+
+    def _absolute(self, t: float) -> float:
+        return float(self._epoch) + t
 
     def push(self, measurement: Measurement) -> bool:
         """Fuse one measurement at its capture time; False if rejected (the reason is counted)."""
@@ -191,23 +254,39 @@ class BaseEstimator:
         values = measurement.values
         try:
             z = values.tolist() if type(values) is np.ndarray else [float(v) for v in values]
-            t = float(measurement.t_capture)
-            finite = len(z) == 3 and math.isfinite(t) and math.isfinite(z[0] + z[1] + z[2])
+            stamp = measurement.t_capture
+            finite = len(z) == 3 and math.isfinite(stamp) and math.isfinite(z[0] + z[1] + z[2])
         except (TypeError, ValueError):
             return self._reject(sensor, "bad_shape", f"{sensor} values must be three numbers, got {values!r}")
         if not finite:
             if len(z) != 3:
                 return self._reject(sensor, "bad_shape", f"{sensor} values must be three numbers, got {values!r}")
-            return self._reject(sensor, "non_finite", f"{sensor} at t={t}: non-finite time or values {z}")
+            return self._reject(sensor, "non_finite", f"{sensor} at t={stamp}: non-finite time or values {z}")
         if not usable_reading(z):
-            return self._reject(sensor, "out_of_range", f"{sensor} at t={t}: a value beyond {MAX_READING:g}: {z}")
+            return self._reject(sensor, "out_of_range", f"{sensor} at t={stamp}: a value beyond {MAX_READING:g}: {z}")
+        t = self._relative(stamp)
+        key = (code, t, z[0], z[1], z[2])
+        if key in self._seen:
+            return self._reject(sensor, "duplicate", f"{sensor} at t={stamp}: the same reading again {z}")
+        self._remember(key, t)
         history = self._history
+        if history.n == 0:
+            return self._wait(t, code, z, sensor)
         t_k = history.times[history.n - 1]
+        if t > t_k + self.config.max_gap_s:
+            self._reset(t - t_k)
+            return self._wait(t, code, z, sensor)
         if code == CAMERA:
             if self.method == "ignore_camera":
                 return self._reject(sensor, "camera_ignored", "camera frames are ignored by method ignore_camera")
             if self.method == "apply_as_current" and t < t_k:
                 t = t_k
+        return self._fuse(t, code, z, sensor)
+
+    def _fuse(self, t: float, code: int, z, sensor: str) -> bool:
+        """Fuse z at its capture time t: a new node after the newest, that node, or a late measurement."""
+        history = self._history
+        t_k = history.times[history.n - 1]
         if t > t_k + SAME_TIME:
             accepted = self._append(t, code, z)
         elif t >= t_k - SAME_TIME:
@@ -219,6 +298,49 @@ class BaseEstimator:
         self._gated_since.pop(code, None)
         self.stats.accepted[sensor] += 1
         return True
+
+    def _remember(self, key: tuple, t: float) -> None:
+        seen = self._seen
+        seen[key] = t
+        if len(seen) > 2 * self._history.capacity:
+            # Older than the window, a repeat is refused as too old anyway.
+            cutoff = self._oldest() if self._history.n else t - self.config.history_s
+            self._seen = {k: v for k, v in seen.items() if v >= cutoff}
+
+    def _begin(self, t: float, x: np.ndarray, P: np.ndarray) -> None:
+        self._history.reset(t, x, P)
+        self._gated_since.clear()
+        self._core.converged = False
+
+    def _wait(self, t: float, code: int, z, sensor: str) -> bool:
+        """Hold a reading until the start; on the first usable camera frame, start and catch up."""
+        waiting = self._waiting
+        if code != CAMERA:
+            waiting.append(((t, code, z), sensor))
+            if len(waiting) > self._history.capacity:  # keep the readings of one history window
+                waiting[:] = [w for w in waiting if w[0][0] >= t - self.config.history_s]
+            return True
+        readings = [reading for reading, _ in waiting]
+        self._begin(t, *camera_start(self.config, t, z, readings))
+        self.stats.starts += 1
+        self._waiting = []
+        for (t_r, code_r, z_r), sensor_r in waiting:
+            if self.catch_up and t_r >= t:
+                self._fuse(t_r, code_r, z_r, sensor_r)
+            else:
+                self._reject(sensor_r, "before_start", f"{sensor_r} at t={t_r:.6f} s: before the start at {t:.6f} s")
+        return True
+
+    def _reset(self, gap: float) -> None:
+        self.stats.resets += 1
+        detail = (
+            f"no measurement for {gap:.3f} s, more than max_gap_s {self.config.max_gap_s:g} s:"
+            " restarting on the next camera frame"
+        )
+        self.stats.last_reset = detail
+        _LOG.warning("base estimator reset: %s", detail)
+        self._history.n = 0
+        self._waiting = []
 
     def _append(self, t: float, code: int, z) -> bool:
         """Open a node at t after the newest one and fuse z there (the node stays even if z is gated)."""
@@ -241,8 +363,9 @@ class BaseEstimator:
         return True
 
     def _late(self, t: float, code: int, z, sensor: str) -> bool:
-        oldest = self.oldest_time()
+        oldest = self._oldest()
         if t < oldest:
+            t, oldest = self._absolute(t), self._absolute(oldest)
             return self._reject(
                 sensor, "too_old", f"{sensor} captured at t={t:.6f} s, before the oldest {oldest:.6f} s"
             )
@@ -284,7 +407,7 @@ class BaseEstimator:
 
     def _reject_gated(self, sensor: str, code: int, t: float, z) -> bool:
         d2 = self._core.last_mahalanobis2
-        detail = f"{sensor} at t={t:.6f} s: innovation distance^2 {d2:.3g} beyond the gate {self._core.gate:.3g}"
+        detail = f"{sensor} at t={self._absolute(t):.6f} s: innovation distance^2 {d2:.3g} beyond the gate {self._core.gate:.3g}"
         if code in self._anchoring:
             since = self._gated_since.setdefault(code, t)
             if t - since >= self.config.relock_s:
@@ -299,13 +422,14 @@ class BaseEstimator:
         residual, _ = self._core.model.residual(code, self._x, z)
         states, components = _ANCHORED[code]
         variances = tuple(
-            float(v) + (0.0 if c is None else float(residual[c]) ** 2)
-            for v, c in zip(self._initial_variance[code], components)
+            float(v) + sum(residual[c] ** 2 for c in widening)
+            for v, widening in zip(self._initial_variance[code], components)
         )
         # At the capture time, so that the sensor's next measurement (which may be late too) sees
         # it; al1 keeps no consistent history to replay, only its newest posterior.
         node = s if self._replays else history.n - 1
         reanchor(history.P[node], states, variances)
+        self._core.converged = False
         history.measurements[node].append((REANCHOR, (states, variances)))
         if node < history.n - 1:
             replay(self._core, history, node + 1)
@@ -324,20 +448,23 @@ class BaseEstimator:
 
         t may lie ahead of the newest node (prediction) or inside the history window.
         """
-        t = float(t)
-        history = self._history
-        n = history.n
         if not math.isfinite(t):
             raise ValueError(f"estimate time must be finite, got {t!r}")
+        if not self.started:
+            raise EstimatorError("no estimate yet: the estimator waits for a camera frame to start from")
+        asked, t = float(t), self._relative(t)
+        history = self._history
+        n = history.n
         if t >= history.times[n - 1]:
             s = n - 1
         else:
             s = history.index_at_or_before(t)
             if s < 0:
-                raise ValueError(f"estimate time t={t} s is before the history, which starts at {history.times[0]} s")
+                start = self._absolute(history.times[0])
+                raise ValueError(f"estimate time t={asked} s is before the history, which starts at {start} s")
         x, cov = np.empty(N_STATES), np.empty((N_STATES, N_STATES))  # the caller's to keep
         self._core.predict(history.X[s], history.P[s], t - history.times[s], x, cov)
-        return BaseState(t, x[0:2], wrap_angle(x.item(PSI)), x[2:4], x.item(OMEGA), x[4:6], cov, x)
+        return BaseState(asked, x[0:2], wrap_angle(x.item(PSI)), x[2:4], x.item(OMEGA), x[4:6], cov, x)
 
 
 def estimate_row(state: BaseState) -> tuple[float, ...]:
@@ -345,7 +472,7 @@ def estimate_row(state: BaseState) -> tuple[float, ...]:
     cov = state.covariance
     return (
         state.t, state.position[0], state.position[1], state.yaw, state.velocity[0], state.velocity[1],
-        state.yaw_rate, math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1]), math.sqrt(cov[PSI, PSI]),
+        state.yaw_rate, *(math.sqrt(max(cov[i, i], 0.0)) for i in (0, 1, PSI)),
     )  # fmt: skip
 
 
@@ -375,10 +502,13 @@ def estimate_states(
     """Run a recorded log (in arrival order) and return one estimate per IMU sample.
 
     Each is the estimate at the IMU sample's arrival time after everything that had arrived by
-    then was pushed: what a controller would have had. ``initial_time`` defaults to the earliest
-    capture time, ``initial_pose`` to the first camera frame's values (else the origin). With
-    ``method="oracle"`` every measurement is taken to arrive at its capture time. If ``stats`` is
-    given, it receives the run's counters.
+    then was pushed: what a controller would have had. The filter starts at ``initial_time``
+    (default: the earliest capture time), from ``initial_pose`` at rest if given, else from the
+    measured start (:mod:`mobitasc.estimation.start`) on the log's first usable camera frame
+    (else the origin), carried back to ``initial_time``: the start peeks at that frame. While it
+    waits for a new start after a reset, IMU samples get no estimate. With ``method="oracle"``
+    every measurement is taken to arrive at its capture time. If ``stats`` is given, it receives
+    the run's counters.
     """
     method = normalize_method(method)
     log = list(measurements)
@@ -390,15 +520,40 @@ def estimate_states(
     if initial_time is None:
         initial_time = min(m.t_capture for m in log)
     if initial_pose is None:
-        cameras = (m.values for m in log if m.sensor == "camera" and usable_reading(m.values))
-        initial_pose = next(cameras, (0.0, 0.0, 0.0))
-    estimator = BaseEstimator(config, method, initial_pose, initial_time)
+        start = log_start(config, log, initial_time)
+        estimator = BaseEstimator(config, method, None, initial_time, initial_state=start)
+    else:
+        estimator = BaseEstimator(config, method, initial_pose, initial_time)
     states = []
     for m in log:
         estimator.push(m)
-        if m.sensor == "imu":
+        if m.sensor == "imu" and estimator.started:
             states.append(estimator.estimate(m.t_capture if method == "oracle" else m.t_arrival))
     if stats is not None:
         for field in dataclasses.fields(EstimatorStats):
             setattr(stats, field.name, getattr(estimator.stats, field.name))
     return states
+
+
+def log_start(config: EstimatorConfig, log: list[Measurement], initial_time) -> tuple[np.ndarray, np.ndarray]:
+    """The measured start on a log's earliest usable camera frame (else the origin with the config's
+    initial uncertainty), from the readings of the whole log, carried to ``initial_time``."""
+    readings, frame = [], None
+    for m in log:
+        code = SENSOR_CODES.get(m.sensor)
+        try:
+            z = [float(v) for v in m.values]
+            t = seconds_after(m.t_capture, initial_time)
+        except (TypeError, ValueError):
+            continue
+        if code is None or len(z) != 3 or not (math.isfinite(t) and usable_reading(z)):
+            continue
+        if code != CAMERA:
+            readings.append((t, code, z))
+        elif frame is None or t < frame[0]:
+            frame = (t, z)
+    if frame is None:
+        x, P = measured_start(config, 0.0, (0.0, 0.0, 0.0), (config.init_sigma_p, config.init_sigma_psi), readings)
+        return x, P
+    t_frame, z = frame
+    return shift_start(config, *camera_start(config, t_frame, z, readings), -t_frame)

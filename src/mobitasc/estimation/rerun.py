@@ -35,7 +35,7 @@ class RunEstimator:
 
     method: str = "replay"
     period: float = ESTIMATOR_PERIOD
-    catch_up: bool = False
+    catch_up: bool = True
     config: EstimatorConfig = EstimatorConfig()
 
     @classmethod

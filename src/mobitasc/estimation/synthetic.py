@@ -18,7 +18,7 @@ from mobitasc.estimation.model import BA, BOMEGA, N_STATES, OMEGA, PSI, A, Discr
 from mobitasc.interface import Measurement
 from mobitasc.spatial import planar_rotation, wrap_angle
 
-_ARRIVAL_ORDER = {"imu": 0, "wheel": 1, "camera": 2}  # same arrival instant: IMU first, camera last
+ARRIVAL_ORDER = {"imu": 0, "wheel": 1, "camera": 2}  # same arrival instant: IMU first, camera last
 
 
 @dataclasses.dataclass
@@ -93,7 +93,7 @@ def simulate(
         position = s[0:2] + c.sigma_camera_p * rng.standard_normal(2)
         yaw = wrap_angle(s[PSI] + c.sigma_camera_psi * rng.standard_normal())
         add("camera", j, np.array([position[0], position[1], yaw]), camera_delay_steps)
-    measurements.sort(key=lambda m: (round(m.t_arrival / truth_step), _ARRIVAL_ORDER[m.sensor]))
+    measurements.sort(key=lambda m: (round(m.t_arrival / truth_step), ARRIVAL_ORDER[m.sensor]))
     return SyntheticLog(measurements, truth_step, truth)
 
 

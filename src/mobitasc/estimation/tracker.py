@@ -1,9 +1,10 @@
 """The base estimate a controller acts on, kept from cycle to cycle: the estimator tracker.
 
 Each cycle (:meth:`EstimatorTracker.update`) it
-1. starts the :class:`~mobitasc.estimation.BaseEstimator` on the first usable camera frame (the only
-   absolute pose there is: the estimate starts from it at its capture time) and pushes every
-   later base reading (IMU, wheels, camera) into it;
+1. pushes every base reading (IMU, wheels, camera) into a
+   :class:`~mobitasc.estimation.BaseEstimator` that starts itself, by the measured start, on the first
+   usable camera frame (the only absolute pose there is): at the frame's capture time, from its pose
+   and the wheel and IMU readings nearest it (:mod:`mobitasc.estimation.start`);
 2. refreshes the estimate every ``period`` seconds (the IMU rate: an estimate is a prediction of
    the filter to the cycle's time, the filter left as it is);
 3. smooths: chi_u follows the estimate's rate at once and its corrections over ``pose_smoothing``
@@ -23,8 +24,8 @@ import math
 import numpy as np
 
 from mobitasc.estimation.config import EstimatorConfig
-from mobitasc.estimation.filter import BaseEstimator, BaseState, usable_reading
-from mobitasc.interface import Feedback, Measurement
+from mobitasc.estimation.filter import BaseEstimator, BaseState
+from mobitasc.interface import Feedback
 from mobitasc.jit import choose, compiled
 from mobitasc.spatial import wrap_angle
 
@@ -57,9 +58,9 @@ smooth_pose_step = choose(smooth_pose_kernel, smooth_pose)
 class EstimatorTracker:
     """The estimator behind a controller: chi_u, its rate and the latest estimate (module docstring).
 
-    ``catch_up``: when the first camera frame starts the estimator, also push the base readings
+    ``catch_up``: when the first camera frame starts the estimator, also fuse the base readings
     that arrived before it but were captured after it (the frame comes late); without, the
-    estimator starts from the frame alone and takes the readings that arrive from then on.
+    estimator takes only the readings that arrive from then on.
     """
 
     def __init__(
@@ -69,11 +70,11 @@ class EstimatorTracker:
         dt: float,
         pose_smoothing: float,
         period: float = ESTIMATOR_PERIOD,
-        catch_up: bool = False,
+        catch_up: bool = True,
     ):
         self.config, self.method, self.dt, self.period, self.catch_up = config, method, dt, period, catch_up
         self.gain = 1.0 if pose_smoothing <= 0 else min(1.0, dt / pose_smoothing)
-        self.estimator: BaseEstimator | None = None
+        self.estimator = BaseEstimator(config, method, initial_pose=None, catch_up=catch_up)
         self.started_at = math.nan  # s, the cycle at which the first camera frame arrived
         self.chi_u = np.zeros(3)  # the base pose the controller uses (smoothed estimate)
         self.chi_u_dot = np.zeros(3)
@@ -83,44 +84,33 @@ class EstimatorTracker:
         self.state: BaseState | None = None  # the latest estimate
         self.refreshed = False  # whether this cycle refreshed it
         self._next = 0.0
-        self._early: list[Measurement] = []
 
     @property
     def started(self) -> bool:
-        return self.estimator is not None
+        return self.estimator.started
 
     def update(self, feedback: Feedback) -> None:
         """This cycle's base readings into the estimator; chi_u and its rate for the cycle's time."""
+        estimator = self.estimator
+        was_started = estimator.started
         for measurement in feedback.measurements:
-            if measurement.sensor not in BASE_SENSORS:
-                continue
-            if self.estimator is not None:
-                self.estimator.push(measurement)
-            elif measurement.sensor == "camera" and usable_reading(measurement.values):
-                self._start(measurement, feedback.time)
-            elif self.catch_up:
-                self._early.append(measurement)
-        self.refreshed = self.estimator is not None and feedback.time >= self._next - 1e-9
+            if measurement.sensor in BASE_SENSORS:
+                estimator.push(measurement)
+        if not estimator.started:
+            self.refreshed = False
+            return
+        if not was_started:  # started (or restarted after a reset) this cycle: chi_u jumps to the estimate
+            self.started_at = feedback.time if math.isnan(self.started_at) else self.started_at
+            self._next = 0.0
+        self.refreshed = feedback.time >= self._next - 1e-9
         if self.refreshed:
-            state = self.state = self.estimator.estimate(feedback.time)
+            state = self.state = estimator.estimate(feedback.time)
             self.estimate[:2], self.estimate[2] = state.position, state.yaw
             self.chi_u_dot[:2], self.chi_u_dot[2] = state.velocity, state.yaw_rate
             self.acceleration[:] = state.acceleration
             self.pose_sigma = math.sqrt(max(state.covariance[0, 0], state.covariance[1, 1]))
             self._next = feedback.time + self.period
-        if self.estimator is not None and self.gain == 1.0:
+        if self.gain == 1.0 or not was_started:
             self.chi_u[:] = self.estimate  # no smoothing: the step with g = 1, without its rounding
-        elif self.estimator is not None:
+        else:
             smooth_pose_step(self.chi_u, self.estimate, self.chi_u_dot, self.gain, self.dt)
-
-    def _start(self, frame: Measurement, now: float) -> None:
-        self.estimator = BaseEstimator(
-            self.config, self.method, initial_pose=tuple(frame.values), initial_time=frame.t_capture
-        )
-        self.started_at = now
-        self.chi_u[:] = frame.values
-        self.estimate[:] = frame.values
-        for early in self._early:
-            if early.t_capture >= frame.t_capture:
-                self.estimator.push(early)
-        self._early.clear()
