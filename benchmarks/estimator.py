@@ -2,7 +2,9 @@
 
     python benchmarks/estimator.py
 
-Median microseconds per call, measured on a synthetic 100 Hz IMU / 20 Hz wheel stream:
+Median microseconds per call, measured on a synthetic 100 Hz IMU / 20 Hz wheel stream of a base
+driving at up to 1 m/s and turning (:func:`mobitasc.estimation.motion.driving_log`: readings that
+agree with each other, so that none is gated and the timings are of the fusion itself):
 
 * ``imu_step_us``: one in-sequence IMU push (predict over the step + accelerometer/gyro update).
 * ``replay_us_lagL`` / ``al1_us_lagL``: one camera push captured L IMU steps (plus 0.4 step) before
@@ -22,53 +24,68 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from mobitasc.estimation import BaseEstimator, EstimatorConfig
-from mobitasc.estimation.model import N_STATES, PSI, Discretization, initial_covariance, measurement_noise
+from mobitasc.estimation.model import IMU, N_STATES, PSI, WHEEL, Discretization, initial_covariance, measurement_noise
+from mobitasc.estimation.motion import driving_log
+from mobitasc.estimation.start import camera_start
 from mobitasc.interface import Measurement
 
 T = 0.01
 LAGS = (10, 30, 100)
 
 
-def imu(k: int, rng) -> Measurement:
-    t = k * T
-    return Measurement(
-        "imu", t, t, np.array([0.2 * math.sin(t), 0.1 * math.cos(t), 0.05]) + 0.01 * rng.standard_normal(3)
-    )
+class Stream:
+    """The IMU samples and wheel readings of a drive, captured (and here arriving) every T and 5 T."""
+
+    def __init__(self, seconds: float):
+        log = driving_log(seconds, np.random.default_rng(0), speed=1.0, yaw_rate=0.5)
+        self.imu = [m for m in log.measurements if m.sensor == "imu"]
+        self.wheel = [m for m in log.measurements if m.sensor == "wheel"]
+
+    def imu_at(self, k: int) -> Measurement:
+        m = self.imu[k - 1]
+        return Measurement("imu", m.t_capture, m.t_capture, m.values)
+
+    def wheel_at(self, k: int) -> Measurement:
+        m = self.wheel[k // 5 - 1]
+        return Measurement("wheel", m.t_capture, m.t_capture, m.values)
 
 
-def wheel(k: int, rng) -> Measurement:
-    t = k * T
-    return Measurement("wheel", t, t, np.array([0.3 + 0.2 * math.sin(t), 0.1, 0.05]) + 0.005 * rng.standard_normal(3))
+STREAM = Stream(250.0)
 
 
-def feed(estimator: BaseEstimator, k: int, rng) -> float:
+def feed(estimator: BaseEstimator, k: int) -> float:
     """Push step k's IMU sample (and the wheel sample every 5th step); return the IMU push time in s."""
-    m = imu(k, rng)
+    m = STREAM.imu_at(k)
     start = time.perf_counter()
     estimator.push(m)
     elapsed = time.perf_counter() - start
     if k % 5 == 0:
-        estimator.push(wheel(k, rng))
+        estimator.push(STREAM.wheel_at(k))
     return elapsed
 
 
+def _estimator(config: EstimatorConfig, method: str) -> BaseEstimator:
+    """Started at t = 0 by the measured start on the drive's true initial pose."""
+    readings = [(m.t_capture, code, list(m.values)) for code, m in ((IMU, STREAM.imu[0]), (WHEEL, STREAM.wheel[0]))]
+    return BaseEstimator(config, method, None, 0.0, initial_state=camera_start(config, 0.0, (0.0, 0.0, 2.5), readings))
+
+
 def imu_step_us(config: EstimatorConfig, steps: int = 20000) -> float:
-    rng = np.random.default_rng(0)
-    estimator = BaseEstimator(config, "replay")
-    times = [feed(estimator, k, rng) for k in range(1, steps + 1)]
+    estimator = _estimator(config, "replay")
+    times = [feed(estimator, k) for k in range(1, steps + 1)]
     return 1e6 * statistics.median(times[1000:])
 
 
 def camera_us(config: EstimatorConfig, method: str, lag: int, frames: int = 200) -> float:
     """Median push time of a camera frame captured lag + 0.6 steps before the newest IMU node."""
     rng = np.random.default_rng(1)
-    estimator = BaseEstimator(config, method)
+    estimator = _estimator(config, method)
     gap = max(LAGS) + 20  # steps between frames, so each frame finds a clean history
     k, times = 0, []
     for _ in range(frames):
         for _ in range(gap):
             k += 1
-            feed(estimator, k, rng)
+            feed(estimator, k)
         state = estimator.estimate((k - lag - 0.6) * T)
         values = np.array([state.position[0], state.position[1], state.yaw]) + 0.002 * rng.standard_normal(3)
         frame = Measurement("camera", (k - lag - 0.6) * T, k * T, values)
@@ -103,10 +120,9 @@ def filterpy_imu_step_us(config: EstimatorConfig, steps: int = 20000) -> float:
         H[2, 9] = H[2, 10] = 1.0
         return H
 
-    rng = np.random.default_rng(0)
     times = []
     for k in range(1, steps + 1):
-        z = imu(k, rng).values.reshape(3, 1)
+        z = STREAM.imu_at(k).values.reshape(3, 1)
         start = time.perf_counter()
         ekf.predict()
         ekf.update(z, jacobian, hx)

@@ -368,7 +368,7 @@ def test_rejections_are_counted_with_reasons_and_leave_the_state_unchanged():
     stats = estimator.stats
     assert stats.rejected == {
         "unknown_sensor": 1, "bad_shape": 2, "non_finite": 2, "out_of_range": 1, "duplicate": 1, "too_old": 1,
-        "gated": 1, "camera_ignored": 0, "numerical": 0, "before_start": 0,
+        "gated": 1, "camera_ignored": 0, "numerical": 0,
     }  # fmt: skip
     assert stats.rejected_by_sensor == {"lidar": 1, "imu": 3, "wheel": 1, "camera": 4}
     # Inside the 0.5 s window a frame is fused; the history was pruned many times on the way.

@@ -110,7 +110,7 @@ def test_without_smoothing_chi_u_is_the_estimate_and_late_readings_catch_up(log)
     without = EstimatorTracker(EstimatorConfig(), "replay", DT, pose_smoothing=0.0, period=0.0, catch_up=False)
     for feedback in cycles:
         without.update(feedback)
-    assert without.estimator.stats.rejected["before_start"] == len(arrived)
+    assert without.estimator.stats.before_start == len(arrived)
 
 
 def test_the_smoothing_kernel_equals_its_definition_across_the_yaw_wrap():

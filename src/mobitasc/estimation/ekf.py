@@ -91,7 +91,7 @@ def ekf_update(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scr
 
 
 def _ekf_update_loops(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, gain, scratch, joseph):
-    """ekf_update in one call: S inverted by cofactors, I - K H in ``joseph``, (I - K H) P in ``scratch``."""
+    """ekf_update in one call: S inverted by cofactors, (I - K H) P in ``joseph``, (I - K H) P H' in ``scratch``."""
     np.dot(P, jacobian_t, pht)
     np.dot(jacobian_t.T, pht, s)
     a, b, c, d, e, f = s[0, 0] + n0, s[0, 1], s[0, 2], s[1, 1] + n1, s[1, 2], s[2, 2] + n2
@@ -115,18 +115,28 @@ def _ekf_update_loops(r0, r1, r2, jacobian_t, n0, n1, n2, gate, x, P, pht, s, ga
     for i in range(x.size):
         x[i] += dx[i]
     np.dot(pht, s_inv, gain)
-    np.dot(gain, jacobian_t.T, joseph)
+    # Joseph's form in O(n^2) loops (faster than BLAS calls at n = 11): B = (I - K H) P = P - K (P H')',
+    # then P = sym(B - (B H') K') + K R K', B H' in ``scratch``'s first three columns.
     n = P.shape[0]
     for i in range(n):
         for j in range(n):
-            joseph[i, j] = -joseph[i, j]
-        joseph[i, i] += 1.0
-    np.dot(joseph, P, scratch)
-    np.dot(scratch, joseph.T, P)
+            joseph[i, j] = P[i, j] - (gain[i, 0] * pht[j, 0] + gain[i, 1] * pht[j, 1] + gain[i, 2] * pht[j, 2])
+    for i in range(n):
+        for m in range(3):
+            total = 0.0
+            for k in range(n):
+                total += joseph[i, k] * jacobian_t[k, m]
+            scratch[i, m] = total
     for i in range(n):
         for j in range(i, n):
+            upper = joseph[i, j] - (
+                scratch[i, 0] * gain[j, 0] + scratch[i, 1] * gain[j, 1] + scratch[i, 2] * gain[j, 2]
+            )
+            lower = joseph[j, i] - (
+                scratch[j, 0] * gain[i, 0] + scratch[j, 1] * gain[i, 1] + scratch[j, 2] * gain[i, 2]
+            )
             kr = gain[i, 0] * n0 * gain[j, 0] + gain[i, 1] * n1 * gain[j, 1] + gain[i, 2] * n2 * gain[j, 2]
-            value = 0.5 * (P[i, j] + P[j, i]) + kr
+            value = 0.5 * (upper + lower) + kr
             P[i, j] = value
             P[j, i] = value
     return d2, True

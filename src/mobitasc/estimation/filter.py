@@ -22,15 +22,15 @@ Methods (``OOSM_METHODS``; hyphens are accepted for underscores):
 Start: given ``initial_pose`` the filter starts there at ``initial_time``, at rest; with
 ``initial_pose=None`` it waits for its first usable camera frame and starts at the frame's capture
 time from what the sensors say (:mod:`mobitasc.estimation.start`), then fuses the readings that
-arrived before the frame but were captured after it (``catch_up``). Readings it cannot use count
-as ``before_start``. A silence longer than ``max_gap_s`` resets it to that wait (logged, counted in
+arrived before the frame but were captured after it (``catch_up``); the others it held count in
+``stats.before_start``. A silence longer than ``max_gap_s`` resets it to that wait (logged, counted in
 ``stats.resets``). Times are kept relative to the first stamp, subtracted in the stamp's own type,
 so epoch stamps given as Decimal or Fraction keep their resolution.
 
 Rejections never raise: :meth:`BaseEstimator.push` returns False and counts the reason in
 :attr:`BaseEstimator.stats` (``unknown_sensor``, ``bad_shape``, ``non_finite``, ``out_of_range``
 (a value beyond ``MAX_READING``), ``duplicate`` (the same sensor, capture time and values as one
-already taken), ``too_old``, ``gated``, ``camera_ignored``, ``numerical``, ``before_start``).
+already taken), ``too_old``, ``gated``, ``camera_ignored``, ``numerical``).
 
 The innovation gate keeps outliers out, but it would also keep a sensor out for good once the
 filter has drifted from it (a pose drifted from the camera, an IMU bias jump, a velocity the
@@ -76,7 +76,7 @@ SAME_TIME = 1e-9
 
 REJECTION_REASONS = (
     "unknown_sensor", "bad_shape", "non_finite", "out_of_range", "duplicate", "too_old", "gated", "camera_ignored",
-    "numerical", "before_start",
+    "numerical",
 )  # fmt: skip
 
 _LOG = logging.getLogger(__name__)
@@ -117,6 +117,7 @@ class EstimatorStats:
     rejected_by_sensor: dict[str, int] = dataclasses.field(default_factory=dict)
     out_of_sequence: int = 0  # accepted measurements that arrived after a later-captured one
     reanchored: dict[str, int] = dataclasses.field(default_factory=dict)  # re-anchorings by sensor (module docstring)
+    before_start: int = 0  # readings held for the start and not fused (captured before it, or no catch-up)
     starts: int = 0  # camera frames the filter started from (the first, and one after each reset)
     resets: int = 0  # silences longer than max_gap_s, each followed by a wait for a new start
     last_reset: str | None = None  # what the latest reset was, in words
@@ -328,7 +329,7 @@ class BaseEstimator:
             if self.catch_up and t_r >= t:
                 self._fuse(t_r, code_r, z_r, sensor_r)
             else:
-                self._reject(sensor_r, "before_start", f"{sensor_r} at t={t_r:.6f} s: before the start at {t:.6f} s")
+                self.stats.before_start += 1
         return True
 
     def _reset(self, gap: float) -> None:
