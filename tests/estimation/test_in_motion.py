@@ -97,31 +97,27 @@ def test_the_measured_start_reads_the_motion_from_the_sensors():
     assert P[9, 10] < 0  # rate and gyro bias anti-correlated: the gyro measured their sum
 
 
-def _body_velocity(x):
-    c, s = math.cos(x[PSI]), math.sin(x[PSI])
-    return np.array([c * x[2] + s * x[3], -s * x[2] + c * x[3]])
-
-
 def test_wheels_re_lock_after_a_persistent_disagreement():
-    """Started at rest while driving at 1 m/s, without the camera: only the wheels can say so. (Without
-    the camera the yaw error made on the way stays; what the wheels measure, the body-frame velocity
-    and the yaw rate, is what must lock.)"""
-    log = driving_log(10.0, np.random.default_rng(6), speed=1.0, yaw_rate=0.5)
+    """The issue's start (at rest, driving at 1.5 m/s): wheels, IMU and camera all disagree with the
+    filter and are gated; with re-locking the wheels are taken back after relock_s (the camera too)
+    and the velocity is right within 5 s; with relock_s 60 it is still tenths of m/s off at 20 s."""
+    log = driving_log(20.0, np.random.default_rng(6), speed=1.5, yaw_rate=0.5)
     pose = tuple(log.truth[0][[0, 1, PSI]])
 
-    def final_errors(config):
-        estimator = BaseEstimator(config, "ignore_camera", initial_pose=pose, initial_time=0.0)
+    def velocity_errors(config):
+        """|v - v_true| (m/s) every second from 5 s on, and the run's counters."""
+        estimator, errors = BaseEstimator(config, "replay", initial_pose=pose, initial_time=0.0), []
         for m in log.measurements:
             estimator.push(m)
-        state = estimator.estimate(estimator.time)
-        truth = log.truth_at(round(state.t, 3))
-        velocity = math.dist(_body_velocity(state.state), _body_velocity(truth))
-        return velocity, abs(state.yaw_rate - truth[9]), estimator.stats
+            if m.sensor == "imu" and m.t_capture >= 5.0 and round(m.t_capture, 3) % 1.0 == 0.0:
+                state = estimator.estimate(estimator.time)
+                errors.append(math.dist(state.velocity, log.truth_at(round(state.t, 3))[2:4]))
+        return np.array(errors), estimator.stats
 
-    velocity, rate, stats = final_errors(CONFIG)
-    assert stats.reanchored.get("wheel", 0) >= 1 and velocity < 0.01 and rate < 0.01
-    stuck, _, stuck_stats = final_errors(dataclasses.replace(CONFIG, relock_s=60.0))
-    assert not stuck_stats.reanchored and stuck > 0.5
+    errors, stats = velocity_errors(CONFIG)
+    assert stats.reanchored.get("wheel", 0) >= 1 and len(errors) == 15 and errors.max() < 0.01
+    stuck, stuck_stats = velocity_errors(dataclasses.replace(CONFIG, relock_s=60.0))
+    assert not stuck_stats.reanchored and stuck[-1] > 0.1
 
 
 def test_a_1500_s_silence_resets_the_filter_with_a_logged_warning_and_no_error(caplog):

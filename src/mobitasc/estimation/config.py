@@ -8,9 +8,11 @@ parameters as PSDs and Q is its exact integral over the step (see :mod:`mobitasc
 Measurement noise is a standard deviation per measured component.
 
 The defaults are one set for service bases up to 1.5 m/s and 1 rad/s that also serves the simulated
-robot (mobitasc.sim.sensors): each noise is the simulated sensor's at most 2.5 times over (the
-simulator's are a good industrial base's), so the filter neither trusts a real base's slipping
-wheels too much nor throws away most of the simulated ones' precision. docs/results.md measures them.
+robot (mobitasc.sim.sensors). The wheels' white noise is set well above what their encoders scatter
+(the simulator's about 1 mm/s): their real error is a scale error of a few per mille and, on a real
+floor, slip, both correlated in time, and a tighter sigma makes the filter follow that bias between
+camera frames (on in-motion logs, docs/results.md, 1 mm/s doubles replay's RMS error against
+1 cm/s). The bias walks are the simulated IMU's.
 
 Load from YAML (a flat mapping of the keys below) with :meth:`EstimatorConfig.from_yaml`; unknown
 keys and out-of-range values raise :class:`ConfigError` naming the key and the allowed range.
@@ -54,12 +56,12 @@ class EstimatorConfig:
     q_bomega: float = _positive(4e-8, "(rad/s)^2/s", "PSD of the gyro bias random walk's rate")
 
     # Measurement noise standard deviations (paper's Q_e, as square roots). The simulated sensors
-    # read 0.02 m/s^2, 0.002 rad/s, about 1 mm/s and 2 mrad/s (four quantized wheels), 4 mm and
-    # 6 mrad (noise plus calibration offset); a real base's wheels slip by several mm/s.
-    sigma_accel: float = _positive(0.03, "m/s^2", "accelerometer noise, each axis")
+    # read 0.02 m/s^2 (here 0.05: base vibration), 0.002 rad/s, about 1 mm/s and 2 mrad/s (here
+    # 1 cm/s: scale error and slip, see above), 4 mm and 6 mrad (noise plus calibration offset).
+    sigma_accel: float = _positive(0.05, "m/s^2", "accelerometer noise, each axis")
     sigma_gyro: float = _positive(0.003, "rad/s", "gyro yaw-rate noise")
-    sigma_wheel_v: float = _positive(0.0025, "m/s", "wheel-encoder body velocity noise, each axis")
-    sigma_wheel_omega: float = _positive(0.004, "rad/s", "wheel-encoder yaw-rate noise")
+    sigma_wheel_v: float = _positive(0.01, "m/s", "wheel-encoder body velocity noise, each axis")
+    sigma_wheel_omega: float = _positive(0.01, "rad/s", "wheel-encoder yaw-rate noise")
     sigma_camera_p: float = _positive(0.005, "m", "camera position noise, each axis")
     sigma_camera_psi: float = _positive(0.008, "rad", "camera yaw noise")
 
