@@ -66,13 +66,8 @@ def in_order_reference(measurements, until, model=None):
     return run(sorted(arrived, key=lambda m: m.t_capture), model=model, config=UNGATED)
 
 
-# The frozen-yaw model does not match data from a turning truth: switch its gate off. The Al1 studies'
-# figures were measured with this noise (the estimator's defaults before the in-motion ones).
-STUDY_NOISE = dict(
-    q_ba=1e-6, q_bomega=1e-8, sigma_accel=0.05, sigma_gyro=0.005, sigma_wheel_v=0.01, sigma_wheel_omega=0.01,
-    sigma_camera_psi=0.01,
-)  # fmt: skip
-UNGATED = EstimatorConfig(gate_probability=1.0, **STUDY_NOISE)
+# The frozen-yaw model does not match data from a turning truth: switch its gate off.
+UNGATED = EstimatorConfig(gate_probability=1.0)
 
 
 @pytest.mark.parametrize("model", [FrozenYawModel(), PlanarBaseModel()], ids=["linear", "paper"])
@@ -319,8 +314,7 @@ def test_al1_wraps_yaw_across_pi():
 
 
 def test_out_of_order_arrival_within_a_sensor_equals_in_order():
-    config = EstimatorConfig(**STUDY_NOISE)  # Al1's bound below was measured with this noise
-    log = simulate(config, 2.0, np.random.default_rng(8), camera_delay_steps=300)
+    log = simulate(CONFIG, 2.0, np.random.default_rng(8), camera_delay_steps=300)
     shuffled = list(log.measurements)
     # Swap neighbouring IMU samples and let every wheel sample arrive three IMU samples late.
     for i in range(0, len(shuffled) - 1, 7):
@@ -328,14 +322,14 @@ def test_out_of_order_arrival_within_a_sensor_equals_in_order():
     wheels = [i for i, m in enumerate(shuffled) if m.sensor == "wheel"]
     for i in reversed(wheels):
         shuffled.insert(min(i + 4, len(shuffled)), shuffled.pop(i))
-    estimator = run(shuffled, config=config)
+    estimator = run(shuffled)
     assert estimator.stats.total_rejected() == 0 and estimator.stats.out_of_sequence > 40
-    reference = run(sorted(log.measurements, key=lambda m: m.t_capture), config=config)
+    reference = run(sorted(log.measurements, key=lambda m: m.t_capture))
     t = reference.time
     dx, dp = deviation(estimator.estimate(t), reference.estimate(t))
     assert dx < 1e-9 and dp < 1e-9
     # Al1 retrodicts the late IMU and wheel samples too: close, not exact.
-    dx, _ = deviation(run(shuffled, "al1", config=config).estimate(t), reference.estimate(t))
+    dx, _ = deviation(run(shuffled, "al1").estimate(t), reference.estimate(t))
     assert dx < 0.5
 
 

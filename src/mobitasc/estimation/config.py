@@ -8,11 +8,12 @@ parameters as PSDs and Q is its exact integral over the step (see :mod:`mobitasc
 Measurement noise is a standard deviation per measured component.
 
 The defaults are one set for service bases up to 1.5 m/s and 1 rad/s that also serves the simulated
-robot (mobitasc.sim.sensors). The wheels' white noise is set well above what their encoders scatter
-(the simulator's about 1 mm/s): their real error is a scale error of a few per mille and, on a real
-floor, slip, both correlated in time, and a tighter sigma makes the filter follow that bias between
-camera frames (on in-motion logs, docs/results.md, 1 mm/s doubles replay's RMS error against
-1 cm/s). The bias walks are the simulated IMU's.
+robot (mobitasc.sim.sensors), whose sensors are quieter than these noises say. That is deliberate:
+the wheels' real error is a scale error of a few per mille and, on a real floor, slip, both
+correlated in time, and a sigma near the encoders' own scatter (the simulator's 1 mm/s) makes the
+filter follow that bias between camera frames; on in-motion logs with the simulator's noise
+(docs/results.md) these defaults beat the simulator-matched values by a factor of two in replay's
+RMS error and place every can of the default episodes.
 
 Load from YAML (a flat mapping of the keys below) with :meth:`EstimatorConfig.from_yaml`; unknown
 keys and out-of-range values raise :class:`ConfigError` naming the key and the allowed range.
@@ -48,22 +49,21 @@ class EstimatorConfig:
 
     # Process noise PSDs (paper's Q'). The acceleration (yaw rate) is a random walk whose standard
     # deviation grows as sqrt(q t): the defaults let a base reach about 0.5 m/s^2 (0.2 rad/s) of
-    # unforeseen change over five seconds, the service-base figures of the robot notes. The bias
-    # walks are the simulated IMU's (0.002 m/s^2/sqrt(s), 0.0002 rad/s/sqrt(s)), squared.
+    # unforeseen change over five seconds, the service-base figures of the robot notes.
     q_a: float = _positive(0.05, "m^2/s^5", "PSD of the jerk of the world-frame acceleration")
-    q_ba: float = _positive(4e-6, "(m/s^2)^2/s", "PSD of the accelerometer bias random walk's rate")
+    q_ba: float = _positive(1e-6, "(m/s^2)^2/s", "PSD of the accelerometer bias random walk's rate")
     q_omega: float = _positive(0.01, "rad^2/s^3", "PSD of the angular acceleration")
-    q_bomega: float = _positive(4e-8, "(rad/s)^2/s", "PSD of the gyro bias random walk's rate")
+    q_bomega: float = _positive(1e-8, "(rad/s)^2/s", "PSD of the gyro bias random walk's rate")
 
     # Measurement noise standard deviations (paper's Q_e, as square roots). The simulated sensors
-    # read 0.02 m/s^2 (here 0.05: base vibration), 0.002 rad/s, about 1 mm/s and 2 mrad/s (here
-    # 1 cm/s: scale error and slip, see above), 4 mm and 6 mrad (noise plus calibration offset).
+    # read 0.02 m/s^2, 0.002 rad/s, about 1 mm/s and 2 mrad/s (four quantized wheels, plus a
+    # 0.2 % scale error), 4 mm and 6 mrad (noise plus calibration offset): see above.
     sigma_accel: float = _positive(0.05, "m/s^2", "accelerometer noise, each axis")
-    sigma_gyro: float = _positive(0.003, "rad/s", "gyro yaw-rate noise")
+    sigma_gyro: float = _positive(0.005, "rad/s", "gyro yaw-rate noise")
     sigma_wheel_v: float = _positive(0.01, "m/s", "wheel-encoder body velocity noise, each axis")
     sigma_wheel_omega: float = _positive(0.01, "rad/s", "wheel-encoder yaw-rate noise")
     sigma_camera_p: float = _positive(0.005, "m", "camera position noise, each axis")
-    sigma_camera_psi: float = _positive(0.008, "rad", "camera yaw noise")
+    sigma_camera_psi: float = _positive(0.01, "rad", "camera yaw noise")
 
     # Initial standard deviations of an estimator started from a given pose (velocity,
     # acceleration and biases at 0). The measured start (mobitasc.estimation.start) takes the
@@ -84,8 +84,8 @@ class EstimatorConfig:
     gate_probability: float = bounded(
         0.9999, 0.0, 1.0, "", "innovation gate probability; 1 switches gating off", low_open=True
     )
-    # The gate is only as good as the covariance: while the position or yaw standard deviation is
-    # above these (after a re-anchoring, from a loose start) nothing is gated.
+    # The gate is only as good as the covariance: after a start or a re-anchoring nothing is gated
+    # until the position and yaw standard deviations have come below these (once, not each time).
     converged_sigma_p: float = _positive(0.1, "m", "position uncertainty below which the gate applies")
     converged_sigma_psi: float = _positive(0.1, "rad", "yaw uncertainty below which the gate applies")
     # A sensor whose every measurement has failed the gate for relock_s (of capture time) is taken
