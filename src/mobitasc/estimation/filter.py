@@ -505,8 +505,8 @@ def estimate_states(
     Each is the estimate at the IMU sample's arrival time after everything that had arrived by
     then was pushed: what a controller would have had. The filter starts at ``initial_time``
     (default: the earliest capture time), from ``initial_pose`` at rest if given, else from the
-    measured start (:mod:`mobitasc.estimation.start`) on the log's first usable camera frame
-    (else the origin), carried back to ``initial_time``: the start peeks at that frame. While it
+    measured start (:func:`log_start`) on the readings up to the log's first usable camera frame,
+    carried back to ``initial_time``: the start peeks at that frame. While it
     waits for a new start after a reset, IMU samples get no estimate. With ``method="oracle"``
     every measurement is taken to arrive at its capture time. If ``stats`` is given, it receives
     the run's counters.
@@ -521,7 +521,8 @@ def estimate_states(
     if initial_time is None:
         initial_time = min(m.t_capture for m in log)
     if initial_pose is None:
-        start = log_start(config, log, initial_time)
+        frame = next((i for i, m in enumerate(log) if m.sensor == "camera" and usable_reading(m.values)), len(log))
+        start = log_start(config, log[: frame + 1], initial_time)
         estimator = BaseEstimator(config, method, None, initial_time, initial_state=start)
     else:
         estimator = BaseEstimator(config, method, initial_pose, initial_time)
@@ -536,9 +537,12 @@ def estimate_states(
     return states
 
 
-def log_start(config: EstimatorConfig, log: list[Measurement], initial_time) -> tuple[np.ndarray, np.ndarray]:
-    """The measured start on a log's earliest usable camera frame (else the origin with the config's
-    initial uncertainty), from the readings of the whole log, carried to ``initial_time``."""
+def log_start(config: EstimatorConfig, readings: list[Measurement], initial_time) -> tuple[np.ndarray, np.ndarray]:
+    """The measured start (:mod:`mobitasc.estimation.start`) on the earliest captured usable camera
+    frame of ``readings`` (else the origin with the config's initial uncertainty), from their wheel
+    and IMU readings, carried to ``initial_time``. Offline replays (``estimate_states``, the
+    ``mobitasc estimate`` stream) give it the readings up to their first usable frame."""
+    log = readings
     readings, frame = [], None
     for m in log:
         code = SENSOR_CODES.get(m.sensor)

@@ -17,8 +17,8 @@ and no OUT.
 
 A log or a bag streams (:func:`stream_states`): each reading is read, fused and its estimate written
 before the next is read, so memory stays flat however long the log. Held back are only the readings
-that arrive before the first usable camera frame (it gives the initial pose; a log without one is
-held whole) and, under ``oracle``, the whole log (it is reordered by capture time). The filter starts
+that arrive before the first usable camera frame (they give the measured start, pose from the frame
+and motion from the readings nearest it; a log without one is held whole) and, under ``oracle``, the whole log (it is reordered by capture time). The filter starts
 at the earliest capture time among the readings held back; a later reading captured before that is
 rejected as too old. A run's directory is read whole (its tracker replays cycle by cycle).
 
@@ -43,7 +43,14 @@ import tyro
 
 from mobitasc.errors import MobitascError
 from mobitasc.estimation.config import ConfigError, EstimatorConfig
-from mobitasc.estimation.filter import BaseEstimator, BaseState, EstimatorStats, estimate_row, usable_reading
+from mobitasc.estimation.filter import (
+    BaseEstimator,
+    BaseState,
+    EstimatorStats,
+    estimate_row,
+    log_start,
+    usable_reading,
+)
 from mobitasc.estimation.model import PSI
 from mobitasc.estimation.oosm import OOSM_METHODS
 from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator, reestimate
@@ -144,8 +151,8 @@ def stream_states(
 ) -> Iterator[BaseState]:
     """:func:`mobitasc.estimation.filter.estimate_states` one estimate at a time, as the readings come.
 
-    The same estimates, from the first usable camera frame's pose (else the origin) at the earliest
-    capture time held back until it arrived (module docstring). ``stats``, if given, receives the
+    The same estimates, from the measured start on the first usable camera frame (else the origin)
+    carried to the earliest capture time held back until it arrived (module docstring). ``stats``, if given, receives the
     counters once the readings are exhausted.
     """
     readings = iter(measurements)
@@ -158,14 +165,15 @@ def stream_states(
             break
     if not ahead:
         return
+    start = min(m.t_capture for m in ahead)
     if initial_pose is None:
-        last = ahead[-1]
-        initial_pose = last.values if last.sensor == "camera" and usable_reading(last.values) else (0.0, 0.0, 0.0)
-    estimator = BaseEstimator(config, method, initial_pose, min(m.t_capture for m in ahead))
+        estimator = BaseEstimator(config, method, None, start, initial_state=log_start(config, ahead, start))
+    else:
+        estimator = BaseEstimator(config, method, initial_pose, start)
     at_capture = method == "oracle"
     for m in itertools.chain(ahead, readings):
         estimator.push(m)
-        if m.sensor == "imu":
+        if m.sensor == "imu" and estimator.started:
             yield estimator.estimate(m.t_capture if at_capture else m.t_arrival)
     if stats is not None:
         for field in dataclasses.fields(EstimatorStats):
