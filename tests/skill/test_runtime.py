@@ -168,7 +168,7 @@ def test_a_settled_solve_still_reaches_the_goal_nearer_the_null_space_objectives
     # against each other leave the TCP where it is): the same goal, joints nearer the aim.
     _, skill, *_ = started(two_goal_skill())
     aim = skill.start_q + np.array([0.0, 0.0, 0.0, 0.0, -0.3, 0.0, 0.3])
-    plain, plain_posture, entry_z = moving(two_goal_skill(aim=aim.tolist()))
+    _, plain_posture, entry_z = moving(two_goal_skill(aim=aim.tolist()))
     settled, settled_posture, _ = moving(two_goal_skill(settle=2.0, aim=aim.tolist()))
     assert settled.outputs(settled.live["arm"], settled_posture.posture)[2] == pytest.approx(entry_z - 0.03, abs=2e-4)
     plain_distance = np.linalg.norm(plain_posture.posture - aim)
