@@ -11,8 +11,9 @@ import pytest
 import mobitasc
 from mobitasc.cli import main as mobitasc_main
 from mobitasc.estimation import OOSM_METHODS, EstimatorConfig, EstimatorStats, estimate_log
-from mobitasc.estimation.filter import BaseState, estimate_states
+from mobitasc.estimation.filter import BaseState
 from mobitasc.estimation.model import N_STATES
+from mobitasc.estimation.offline import estimate_row, estimate_states
 from mobitasc.estimation.synthetic import simulate
 from mobitasc.experiments import estimate
 from mobitasc.interface import Measurement
@@ -80,7 +81,8 @@ def test_a_negative_variance_stops_the_output_with_exit_code_1(tmp_path, monkeyp
         covariance = np.eye(N_STATES) * variance
         return BaseState(t, np.zeros(2), 0.0, np.zeros(2), 0.0, np.zeros(2), covariance, np.zeros(N_STATES))
 
-    monkeypatch.setattr(estimate, "stream_states", lambda *args: iter([state(0.01, 1e-4), state(0.02, -1e-9)]))
+    states = [state(0.01, 1e-4), state(0.02, -1e-9)]
+    monkeypatch.setattr(estimate, "stream_rows", lambda *args: iter([estimate_row(s) for s in states]))
     path, out = tmp_path / "log.csv", tmp_path / "est.csv"
     path.write_text("sensor,t_capture,t_arrival,a,b,c\nimu,0.01,0.01,0,0,0\n")
     assert mobitasc_main(["estimate", str(path), "--out", str(out)]) == 1

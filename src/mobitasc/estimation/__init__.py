@@ -9,15 +9,10 @@
 """
 
 from mobitasc.estimation.config import ConfigError, EstimatorConfig
-from mobitasc.estimation.filter import (
-    EST_COLUMNS,
-    REJECTION_REASONS,
-    BaseEstimator,
-    BaseState,
-    EstimatorStats,
-    estimate_log,
-)
+from mobitasc.estimation.filter import BaseEstimator, BaseState
+from mobitasc.estimation.offline import EST_COLUMNS, estimate_log
 from mobitasc.estimation.oosm import OOSM_METHODS
+from mobitasc.estimation.readings import REJECTION_REASONS, EstimatorStats
 
 __all__ = [
     "EST_COLUMNS",

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from mobitasc.estimation.config import EstimatorConfig
 from mobitasc.estimation.model import (
@@ -30,6 +30,8 @@ from mobitasc.estimation.model import (
     measurement_noise,
     noise_kernel,
     noise_matrix,
+    paper_residual,
+    residual_kernel,
     transition_kernel,
     transition_matrix,
 )
@@ -148,9 +150,57 @@ _predict = choose(ekf_predict_kernel, ekf_predict)
 _update = choose(ekf_update_kernel, ekf_update)
 
 
+def ekf_node(X, P, i, dt, code, z0, z1, z2, gate, limits, converged, noise, f_stack, q_stack, jacobians, work, work3):
+    """Node i of the history from node i-1: predict over dt, then fuse z of sensor ``code`` by the
+    paper's model (:func:`~mobitasc.estimation.model.paper_residual`); returns (d2, applied, converged).
+
+    The gate applies once converged (:meth:`EkfCore.gate_for`): ``converged`` latches when the
+    predicted variances of x, y and yaw are within ``limits`` (two variances). ``work`` holds F, Q
+    and two n x n scratch arrays, ``work3`` P H', K and an n x 3 scratch, ``work3[3, :3]`` S.
+    """
+    x, cov = X[i], P[i]
+    ekf_predict(dt, f_stack, q_stack, PSI, X[i - 1], P[i - 1], work[0], work[1], work[2], x, cov)
+    jacobian_t = jacobians[code]
+    r0, r1, r2 = paper_residual(code, x, z0, z1, z2, jacobian_t)
+    if not converged and not (cov[0, 0] > limits[0] or cov[1, 1] > limits[0] or cov[PSI, PSI] > limits[1]):
+        converged = True
+    n0, n1, n2 = noise[code]
+    threshold = gate if converged else math.inf
+    d2, applied = ekf_update(
+        r0, r1, r2, jacobian_t, n0, n1, n2, threshold, x, cov, work3[0], work3[3, :3], work3[1], work[2], work[3]
+    )
+    return d2, applied, converged
+
+
+def _ekf_node_loops(
+    X, P, i, dt, code, z0, z1, z2, gate, limits, converged, noise, f_stack, q_stack, jacobians, work, work3
+):
+    """ekf_node in one compiled call: the kernels of its three steps."""
+    x, cov = X[i], P[i]
+    ekf_predict_kernel(dt, f_stack, q_stack, PSI, X[i - 1], P[i - 1], work[0], work[1], work[2], x, cov)
+    jacobian_t = jacobians[code]
+    r0, r1, r2 = residual_kernel(code, x, z0, z1, z2, jacobian_t)
+    if not converged and not (cov[0, 0] > limits[0] or cov[1, 1] > limits[0] or cov[PSI, PSI] > limits[1]):
+        converged = True
+    threshold = gate if converged else math.inf
+    d2, applied = ekf_update_kernel(
+        r0, r1, r2, jacobian_t, noise[code, 0], noise[code, 1], noise[code, 2], threshold, x, cov,
+        work3[0], work3[3, :3], work3[1], work[2], work[3],
+    )  # fmt: skip
+    return d2, applied, converged
+
+
+ekf_node_kernel = compiled(_ekf_node_loops)
+_node = choose(ekf_node_kernel, ekf_node)
+
+
 def gate_threshold(probability: float, dof: int = 3) -> float:
-    """Chi-square quantile for the innovation gate; infinite (no gating) at probability 1."""
-    return math.inf if probability >= 1.0 else float(stats.chi2.ppf(probability, dof))
+    """Chi-square quantile for the innovation gate; infinite (no gating) at probability 1.
+
+    ``chdtri`` is the inverse of the chi-square survival function, so the quantile is that of 1 - p
+    (scipy.stats' ``chi2.ppf`` gives the same, but importing scipy.stats costs 70 MB).
+    """
+    return math.inf if probability >= 1.0 else float(special.chdtri(dof, 1.0 - probability))
 
 
 class EkfCore:
@@ -159,18 +209,22 @@ class EkfCore:
     def __init__(self, config: EstimatorConfig, model: PlanarBaseModel):
         self.model = model
         self.discretization = Discretization(config)
-        self.noise_variances = measurement_noise(config).tolist()  # per sensor code, 3 variances
+        self._noise = measurement_noise(config)
+        self.noise_variances = self._noise.tolist()  # per sensor code, 3 variances
         self.gate = gate_threshold(config.gate_probability)
         self._converged_variances = (config.converged_sigma_p**2, config.converged_sigma_psi**2)
+        self._limits = np.array(self._converged_variances)
         self.converged = False
+        # The paper's model has a compiled residual, so a new node is one kernel call (ekf_node).
+        self._fused = type(model) is PlanarBaseModel
         n = N_STATES
-        self.F = np.empty((n, n))
-        self.Q = np.empty((n, n))
-        self._nn = np.empty((n, n))
-        self._joseph = np.empty((n, n))
-        self.pht = np.empty((n, 3))
-        self._gain = np.empty((n, 3))
-        self.s = np.empty((3, 3))
+        # Scratch in two arrays, so that a kernel takes it in two arguments: F, Q, n x n scratch,
+        # Joseph's (I - K H) P; P H', K, n x 3 scratch and (first three rows) S.
+        self._work = np.empty((4, n, n))
+        self._work3 = np.empty((4, n, 3))
+        self.F, self.Q, self._nn, self._joseph = self._work
+        self.pht, self._gain = self._work3[0], self._work3[1]
+        self.s = self._work3[3, :3]
         self._sinv_arr = np.empty((3, 3))
         self._w = np.empty(3)
         self._dx = np.empty(n)
@@ -181,6 +235,24 @@ class EkfCore:
         # The kernel keeps the yaw state bounded; every yaw residual is wrapped, so this changes nothing else.
         disc = self.discretization
         _predict(dt, disc.transition_stack, disc.noise_stack, PSI, x0, P0, self.F, self.Q, self._nn, x1, P1)
+
+    def append(self, X: np.ndarray, P: np.ndarray, i: int, dt: float, code: int, z, gate: bool = True) -> bool:
+        """Node (X[i], P[i]) from node i-1, dt later, with z of sensor ``code`` fused there; False if
+        gated (the node then holds the prediction). The same as :meth:`predict` then :meth:`update`."""
+        if not self._fused:
+            self.predict(X[i - 1], P[i - 1], dt, X[i], P[i])
+            return self.update(code, X[i], P[i], z, gate)
+        disc = self.discretization
+        # Without the gate (a replay), an infinite threshold, and the convergence latch left as it is.
+        threshold = self.gate if gate else math.inf
+        d2, applied, converged = _node(
+            X, P, i, dt, code, z[0], z[1], z[2], threshold, self._limits, self.converged, self._noise,
+            disc.transition_stack, disc.noise_stack, self.model.jacobians, self._work, self._work3,
+        )  # fmt: skip
+        if gate:
+            self.converged = converged
+        self.last_mahalanobis2 = d2
+        return applied
 
     def gate_for(self, P: np.ndarray, gate: bool) -> float:
         """The gate threshold for an update of (x, P): infinite when not asked for or not converged.

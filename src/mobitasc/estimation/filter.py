@@ -43,10 +43,8 @@ frames fail the gate by their uncompensated delay.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
-from collections.abc import Iterable
 from typing import NamedTuple
 
 import numpy as np
@@ -65,8 +63,16 @@ from mobitasc.estimation.model import (
     PlanarBaseModel,
     initial_covariance,
 )
-from mobitasc.estimation.oosm import OOSM_METHODS, REANCHOR, Al1, History, reanchor, replay
-from mobitasc.estimation.start import Reading, camera_start, measured_start, shift_start
+from mobitasc.estimation.oosm import REANCHOR, Al1, History, reanchor, replay
+from mobitasc.estimation.readings import (
+    MAX_READING,
+    EstimatorStats,
+    finite_time,
+    finite_triple,
+    normalize_method,
+    seconds_after,
+)
+from mobitasc.estimation.start import Reading, camera_start
 from mobitasc.interface import Measurement
 from mobitasc.spatial import wrap_angle
 
@@ -74,18 +80,7 @@ from mobitasc.spatial import wrap_angle
 # noise between sensor clocks (0.05 * 3 != 0.01 * 15) without snapping real sub-step offsets.
 SAME_TIME = 1e-9
 
-REJECTION_REASONS = (
-    "unknown_sensor", "bad_shape", "non_finite", "out_of_range", "duplicate", "too_old", "gated", "camera_ignored",
-    "numerical",
-)  # fmt: skip
-
 _LOG = logging.getLogger(__name__)
-
-# No reading of a base on a floor comes near this (m, m/s, m/s^2, rad, rad/s): a larger one is a
-# corrupt value, and its square (in a residual, a re-anchored variance) would swamp the covariance.
-MAX_READING = 1e6
-
-EST_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "sx", "sy", "spsi")
 
 # The states a re-anchoring sensor resets, and the residual components whose squares widen each.
 _ANCHORED = {
@@ -108,60 +103,9 @@ class BaseState(NamedTuple):
     state: np.ndarray  # (11,) the full state (p, v, a, b_a, psi, omega, b_omega)
 
 
-@dataclasses.dataclass
-class EstimatorStats:
-    """Counters of accepted and rejected measurements."""
-
-    accepted: dict[str, int] = dataclasses.field(default_factory=lambda: dict.fromkeys(SENSOR_CODES, 0))
-    rejected: dict[str, int] = dataclasses.field(default_factory=lambda: dict.fromkeys(REJECTION_REASONS, 0))
-    rejected_by_sensor: dict[str, int] = dataclasses.field(default_factory=dict)
-    out_of_sequence: int = 0  # accepted measurements that arrived after a later-captured one
-    reanchored: dict[str, int] = dataclasses.field(default_factory=dict)  # re-anchorings by sensor (module docstring)
-    before_start: int = 0  # readings held for the start and not fused (captured before it, or no catch-up)
-    starts: int = 0  # camera frames the filter started from (the first, and one after each reset)
-    resets: int = 0  # silences longer than max_gap_s, each followed by a wait for a new start
-    last_reset: str | None = None  # what the latest reset was, in words
-    last_rejection: str | None = None  # what the latest rejection was, in words
-
-    def total_rejected(self) -> int:
-        return sum(self.rejected.values())
-
-
-def usable_reading(values) -> bool:
-    """Whether every value of a reading is finite and within ``MAX_READING``: one the filter can take."""
-    return all(abs(v) <= MAX_READING for v in values)  # False for NaN too
-
-
-def normalize_method(method: str) -> str:
-    name = str(method).replace("-", "_")
-    if name not in OOSM_METHODS:
-        allowed = ", ".join(OOSM_METHODS)
-        raise ValueError(f"unknown OOSM method {method!r}; allowed: {allowed} (hyphens may replace underscores)")
-    return name
-
-
-def seconds_after(t, epoch) -> float:
-    """t - epoch as a float, subtracted in the stamps' own type: Decimal or Fraction epoch stamps stay exact."""
-    try:
-        return float(t - epoch)
-    except TypeError:  # a float stamp against a Decimal epoch, or the other way round
-        return float(t) - float(epoch)
-
-
-def _finite_time(t) -> float:
-    if not math.isfinite(t):
-        raise ValueError(f"initial_time must be a finite number of seconds, got {t!r}")
-    return t
-
-
-def _finite_triple(name: str, values) -> tuple[float, float, float]:
-    try:
-        out = tuple(float(v) for v in values)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be three finite numbers, got {values!r}") from error
-    if len(out) != 3 or not all(math.isfinite(v) for v in out):
-        raise ValueError(f"{name} must be three finite numbers, got {values!r}")
-    return out
+def sigma(variance: float) -> float:
+    """The standard deviation of a variance; NaN for a negative one (a broken filter, said by the writers)."""
+    return math.sqrt(variance) if variance >= 0.0 else math.nan
 
 
 class BaseEstimator:
@@ -212,12 +156,12 @@ class BaseEstimator:
             x, P = (np.array(a, dtype=float) for a in initial_state)
             if x.shape != (N_STATES,) or P.shape != (N_STATES, N_STATES) or not np.isfinite(P).all():
                 raise ValueError(f"initial_state must be a finite ({N_STATES},) state and its covariance")
-            self._begin(self._relative(_finite_time(initial_time)), x, P)
+            self._begin(self._relative(finite_time(initial_time)), x, P)
         elif initial_pose is not None:
-            x0, y0, psi0 = _finite_triple("initial_pose", initial_pose)
+            x0, y0, psi0 = finite_triple("initial_pose", initial_pose)
             x = np.zeros(N_STATES)
             x[0], x[1], x[PSI] = x0, y0, wrap_angle(psi0)
-            self._begin(self._relative(_finite_time(initial_time)), x, initial_covariance(config))
+            self._begin(self._relative(finite_time(initial_time)), x, initial_covariance(config))
 
     @property
     def started(self) -> bool:
@@ -263,17 +207,20 @@ class BaseEstimator:
             if len(z) != 3:
                 return self._reject(sensor, "bad_shape", f"{sensor} values must be three numbers, got {values!r}")
             return self._reject(sensor, "non_finite", f"{sensor} at t={stamp}: non-finite time or values {z}")
-        if not usable_reading(z):
+        if not (abs(z[0]) <= MAX_READING and abs(z[1]) <= MAX_READING and abs(z[2]) <= MAX_READING):
             return self._reject(sensor, "out_of_range", f"{sensor} at t={stamp}: a value beyond {MAX_READING:g}: {z}")
         t = self._relative(stamp)
         key = (code, t, z[0], z[1], z[2])
-        if key in self._seen:
+        seen = self._seen
+        if key in seen:
             return self._reject(sensor, "duplicate", f"{sensor} at t={stamp}: the same reading again {z}")
-        self._remember(key, t)
+        seen[key] = t
+        if len(seen) > 2 * self._history.capacity:
+            self._forget(t)
         history = self._history
         if history.n == 0:
             return self._wait(t, code, z, sensor)
-        t_k = history.times[history.n - 1]
+        t_k = history.times.item(history.n - 1)
         if t > t_k + self.config.max_gap_s:
             self._reset(t - t_k)
             return self._wait(t, code, z, sensor)
@@ -287,7 +234,7 @@ class BaseEstimator:
     def _fuse(self, t: float, code: int, z, sensor: str) -> bool:
         """Fuse z at its capture time t: a new node after the newest, that node, or a late measurement."""
         history = self._history
-        t_k = history.times[history.n - 1]
+        t_k = history.times.item(history.n - 1)  # a Python float: its arithmetic is faster than numpy's
         if t > t_k + SAME_TIME:
             accepted = self._append(t, code, z)
         elif t >= t_k - SAME_TIME:
@@ -300,13 +247,10 @@ class BaseEstimator:
         self.stats.accepted[sensor] += 1
         return True
 
-    def _remember(self, key: tuple, t: float) -> None:
-        seen = self._seen
-        seen[key] = t
-        if len(seen) > 2 * self._history.capacity:
-            # Older than the window, a repeat is refused as too old anyway.
-            cutoff = self._oldest() if self._history.n else t - self.config.history_s
-            self._seen = {k: v for k, v in seen.items() if v >= cutoff}
+    def _forget(self, t: float) -> None:
+        """Drop the remembered readings older than the window: a repeat of one is refused as too old anyway."""
+        cutoff = self._oldest() if self._history.n else t - self.config.history_s
+        self._seen = {k: v for k, v in self._seen.items() if v >= cutoff}
 
     def _begin(self, t: float, x: np.ndarray, P: np.ndarray) -> None:
         self._history.reset(t, x, P)
@@ -348,10 +292,8 @@ class BaseEstimator:
         history = self._history
         history.make_room(t - self.config.history_s)
         i = history.n
-        x, cov = history.X[i], history.P[i]
-        self._core.predict(history.X[i - 1], history.P[i - 1], t - history.times[i - 1], x, cov)
+        accepted = self._core.append(history.X, history.P, i, t - history.times[i - 1], code, z)
         history.times[i] = t
-        accepted = self._core.update(code, x, cov, z)
         history.measurements.append([(code, z)] if accepted else [])
         history.n = i + 1
         return accepted
@@ -449,6 +391,22 @@ class BaseEstimator:
 
         t may lie ahead of the newest node (prediction) or inside the history window.
         """
+        x, cov = np.empty(N_STATES), np.empty((N_STATES, N_STATES))  # the caller's to keep
+        asked = self._predict_to(t, x, cov)
+        return BaseState(asked, x[0:2], wrap_angle(x.item(PSI)), x[2:4], x.item(OMEGA), x[4:6], cov, x)
+
+    def estimate_row(self, t: float) -> tuple[float, ...]:
+        """:meth:`estimate` as an ``EST_COLUMNS`` row (t, x, y, psi, vx, vy, wz, sx, sy, spsi), without
+        its arrays; a negative variance gives a NaN sigma."""
+        x, cov = self._x, self._p
+        asked = self._predict_to(t, x, cov)
+        p = x.tolist()
+        variances = cov.item(0, 0), cov.item(1, 1), cov.item(PSI, PSI)
+        sx, sy, spsi = map(sigma, variances)
+        return asked, p[0], p[1], wrap_angle(p[PSI]), p[2], p[3], p[OMEGA], sx, sy, spsi
+
+    def _predict_to(self, t: float, x: np.ndarray, cov: np.ndarray) -> float:
+        """(x, cov) at time t (from the last node at or before it) into the arrays given; t as a float."""
         if not math.isfinite(t):
             raise ValueError(f"estimate time must be finite, got {t!r}")
         if not self.started:
@@ -463,102 +421,8 @@ class BaseEstimator:
             if s < 0:
                 start = self._absolute(history.times[0])
                 raise ValueError(f"estimate time t={asked} s is before the history, which starts at {start} s")
-        x, cov = np.empty(N_STATES), np.empty((N_STATES, N_STATES))  # the caller's to keep
-        self._core.predict(history.X[s], history.P[s], t - history.times[s], x, cov)
-        return BaseState(asked, x[0:2], wrap_angle(x.item(PSI)), x[2:4], x.item(OMEGA), x[4:6], cov, x)
-
-
-def estimate_row(state: BaseState) -> tuple[float, ...]:
-    """One EST.csv row (``EST_COLUMNS``) from an estimate."""
-    cov = state.covariance
-    return (
-        state.t, state.position[0], state.position[1], state.yaw, state.velocity[0], state.velocity[1],
-        state.yaw_rate, *(math.sqrt(max(cov[i, i], 0.0)) for i in (0, 1, PSI)),
-    )  # fmt: skip
-
-
-def estimate_log(
-    measurements: Iterable[Measurement],
-    method: str = "replay",
-    config: EstimatorConfig = EstimatorConfig(),
-    initial_pose=None,
-    initial_time: float | None = None,
-    stats: EstimatorStats | None = None,
-) -> list[tuple[float, ...]]:
-    """:func:`estimate_states` as ``EST_COLUMNS`` rows."""
-    return [
-        estimate_row(state)
-        for state in estimate_states(measurements, method, config, initial_pose, initial_time, stats)
-    ]
-
-
-def estimate_states(
-    measurements: Iterable[Measurement],
-    method: str = "replay",
-    config: EstimatorConfig = EstimatorConfig(),
-    initial_pose=None,
-    initial_time: float | None = None,
-    stats: EstimatorStats | None = None,
-) -> list[BaseState]:
-    """Run a recorded log (in arrival order) and return one estimate per IMU sample.
-
-    Each is the estimate at the IMU sample's arrival time after everything that had arrived by
-    then was pushed: what a controller would have had. The filter starts at ``initial_time``
-    (default: the earliest capture time), from ``initial_pose`` at rest if given, else from the
-    measured start (:func:`log_start`) on the readings up to the log's first usable camera frame,
-    carried back to ``initial_time``: the start peeks at that frame. While it
-    waits for a new start after a reset, IMU samples get no estimate. With ``method="oracle"``
-    every measurement is taken to arrive at its capture time. If ``stats`` is given, it receives
-    the run's counters.
-    """
-    method = normalize_method(method)
-    log = list(measurements)
-    if method == "oracle":
-        # Stable sort: measurements captured together keep their recorded order.
-        log = sorted(log, key=lambda m: m.t_capture)
-    if not log:
-        return []
-    if initial_time is None:
-        initial_time = min(m.t_capture for m in log)
-    if initial_pose is None:
-        frame = next((i for i, m in enumerate(log) if m.sensor == "camera" and usable_reading(m.values)), len(log))
-        start = log_start(config, log[: frame + 1], initial_time)
-        estimator = BaseEstimator(config, method, None, initial_time, initial_state=start)
-    else:
-        estimator = BaseEstimator(config, method, initial_pose, initial_time)
-    states = []
-    for m in log:
-        estimator.push(m)
-        if m.sensor == "imu" and estimator.started:
-            states.append(estimator.estimate(m.t_capture if method == "oracle" else m.t_arrival))
-    if stats is not None:
-        for field in dataclasses.fields(EstimatorStats):
-            setattr(stats, field.name, getattr(estimator.stats, field.name))
-    return states
-
-
-def log_start(config: EstimatorConfig, readings: list[Measurement], initial_time) -> tuple[np.ndarray, np.ndarray]:
-    """The measured start (:mod:`mobitasc.estimation.start`) on the earliest captured usable camera
-    frame of ``readings`` (else the origin with the config's initial uncertainty), from their wheel
-    and IMU readings, carried to ``initial_time``. Offline replays (``estimate_states``, the
-    ``mobitasc estimate`` stream) give it the readings up to their first usable frame."""
-    log = readings
-    readings, frame = [], None
-    for m in log:
-        code = SENSOR_CODES.get(m.sensor)
-        try:
-            z = [float(v) for v in m.values]
-            t = seconds_after(m.t_capture, initial_time)
-        except (TypeError, ValueError):
-            continue
-        if code is None or len(z) != 3 or not (math.isfinite(t) and usable_reading(z)):
-            continue
-        if code != CAMERA:
-            readings.append((t, code, z))
-        elif frame is None or t < frame[0]:
-            frame = (t, z)
-    if frame is None:
-        x, P = measured_start(config, 0.0, (0.0, 0.0, 0.0), (config.init_sigma_p, config.init_sigma_psi), readings)
-        return x, P
-    t_frame, z = frame
-    return shift_start(config, *camera_start(config, t_frame, z, readings), -t_frame)
+        if t == history.times[s]:  # F(0) = I and Q(0) = 0: the prediction is the node itself, bit for bit
+            x[:], cov[:] = history.X[s], history.P[s]
+        else:
+            self._core.predict(history.X[s], history.P[s], t - history.times[s], x, cov)
+        return asked

@@ -202,8 +202,9 @@ class PlanarBaseModel:
     """
 
     def __init__(self):
-        self._jacobians = tuple(np.zeros((N_STATES, 3)) for _ in SENSOR_NAMES)
-        imu, wheel, camera = self._jacobians
+        # One array for the three sensors' H', so that a compiled kernel takes them as one argument.
+        self.jacobians = np.zeros((len(SENSOR_NAMES), N_STATES, 3))
+        imu, wheel, camera = self.jacobians
         imu[6, 0] = imu[7, 1] = 1.0  # accelerometer bias
         imu[OMEGA, 2] = imu[BOMEGA, 2] = 1.0  # gyro: omega + b_omega
         wheel[OMEGA, 2] = 1.0
@@ -211,7 +212,7 @@ class PlanarBaseModel:
         self._functions = (self.imu, self.wheel, self.camera)
 
     def residual(self, code: int, x: np.ndarray, z) -> tuple[list, np.ndarray]:
-        jacobian_t = self._jacobians[code]
+        jacobian_t = self.jacobians[code]
         return self._functions[code](x, z, jacobian_t), jacobian_t
 
     @staticmethod
@@ -240,3 +241,34 @@ class PlanarBaseModel:
         # Wrap the yaw residual: the state's yaw is continuous, the camera's lies in (-pi, pi].
         dpsi = (z[2] - x.item(PSI) + math.pi) % TWO_PI - math.pi
         return [z[0] - x.item(0), z[1] - x.item(1), dpsi]
+
+
+def paper_residual(code: int, x: np.ndarray, z0: float, z1: float, z2: float, jacobian_t: np.ndarray) -> tuple:
+    """:class:`PlanarBaseModel`'s residual of sensor ``code`` as one function: the definition of
+    :data:`residual_kernel`. ``jacobian_t`` is the model's H' of that sensor (its constant entries set)."""
+    r = _PAPER._functions[code](x, (z0, z1, z2), jacobian_t)
+    return r[0], r[1], r[2]
+
+
+def _residual_loops(code, x, z0, z1, z2, jacobian_t):
+    """paper_residual in compiled form: the same formulas, written out per sensor."""
+    if code == CAMERA:
+        dpsi = (z2 - x[PSI] + math.pi) % TWO_PI - math.pi
+        return z0 - x[0], z1 - x[1], dpsi
+    first = 4 if code == IMU else 2  # the body-frame acceleration or velocity
+    psi, ux, uy = x[PSI], x[first], x[first + 1]
+    c, s = math.cos(psi), math.sin(psi)
+    jacobian_t[first, 0] = c
+    jacobian_t[first + 1, 0] = s
+    jacobian_t[first, 1] = -s
+    jacobian_t[first + 1, 1] = c
+    jacobian_t[PSI, 0] = -s * ux + c * uy
+    jacobian_t[PSI, 1] = -c * ux - s * uy
+    r0, r1 = z0 - (c * ux + s * uy), z1 - (c * uy - s * ux)
+    if code == IMU:
+        return r0 - x[6], r1 - x[7], z2 - x[OMEGA] - x[BOMEGA]
+    return r0, r1, z2 - x[OMEGA]
+
+
+_PAPER = PlanarBaseModel()
+residual_kernel = compiled(_residual_loops)

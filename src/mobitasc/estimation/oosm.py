@@ -133,15 +133,19 @@ def replay(core: EkfCore, history: History, start: int) -> None:
 
     Gating was decided when each measurement first arrived; the replay re-applies what was accepted.
     """
-    times, X, P, measurements = history.times, history.X, history.P, history.measurements
+    times, X, P, measurements = history.times.tolist(), history.X, history.P, history.measurements
     for i in range(start, history.n):
-        x, cov = X[i], P[i]
-        core.predict(X[i - 1], P[i - 1], times[i] - times[i - 1], x, cov)
-        for code, z in measurements[i]:
+        dt, fused = times[i] - times[i - 1], measurements[i]
+        if fused and fused[0][0] != REANCHOR:  # the usual node: predict and its first update in one call
+            core.append(X, P, i, dt, *fused[0], gate=False)
+            fused = fused[1:]
+        else:
+            core.predict(X[i - 1], P[i - 1], dt, X[i], P[i])
+        for code, z in fused:
             if code == REANCHOR:
-                reanchor(cov, *z)
+                reanchor(P[i], *z)
             else:
-                core.update(code, x, cov, z, gate=False)
+                core.update(code, X[i], P[i], z, gate=False)
 
 
 class Al1:

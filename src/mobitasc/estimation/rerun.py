@@ -18,8 +18,9 @@ import numpy as np
 import yaml
 
 from mobitasc.estimation.config import ConfigError, EstimatorConfig
-from mobitasc.estimation.filter import BaseState, EstimatorStats, normalize_method
+from mobitasc.estimation.filter import BaseState
 from mobitasc.estimation.oosm import OOSM_METHODS
+from mobitasc.estimation.readings import EstimatorStats, normalize_method
 from mobitasc.estimation.tracker import ESTIMATOR_PERIOD, EstimatorTracker
 from mobitasc.interface import Feedback, Measurement
 from mobitasc.settings_file import read_settings

@@ -43,16 +43,11 @@ import tyro
 
 from mobitasc.errors import MobitascError
 from mobitasc.estimation.config import ConfigError, EstimatorConfig
-from mobitasc.estimation.filter import (
-    BaseEstimator,
-    BaseState,
-    EstimatorStats,
-    estimate_row,
-    log_start,
-    usable_reading,
-)
+from mobitasc.estimation.filter import BaseEstimator, BaseState
 from mobitasc.estimation.model import PSI
+from mobitasc.estimation.offline import estimate_row, log_start
 from mobitasc.estimation.oosm import OOSM_METHODS
+from mobitasc.estimation.readings import EstimatorStats, usable_reading
 from mobitasc.estimation.rerun import SETTINGS_FILE, RunEstimator, reestimate
 from mobitasc.experiments import arguments as common
 from mobitasc.interface import Measurement
@@ -149,12 +144,28 @@ def stream_states(
     initial_pose=None,
     stats: EstimatorStats | None = None,
 ) -> Iterator[BaseState]:
-    """:func:`mobitasc.estimation.filter.estimate_states` one estimate at a time, as the readings come.
+    """:func:`mobitasc.estimation.offline.estimate_states` one estimate at a time, as the readings come.
 
     The same estimates, from the measured start on the first usable camera frame (else the origin)
     carried to the earliest capture time held back until it arrived (module docstring). ``stats``, if given, receives the
     counters once the readings are exhausted.
     """
+    return _stream(measurements, method, config, initial_pose, stats, BaseEstimator.estimate)
+
+
+def stream_rows(
+    measurements: Iterable[Measurement],
+    method: str = "replay",
+    config: EstimatorConfig = EstimatorConfig(),
+    initial_pose=None,
+    stats: EstimatorStats | None = None,
+) -> Iterator[tuple[float, ...]]:
+    """:func:`stream_states` as EST.csv rows (:meth:`BaseEstimator.estimate_row`: no arrays per row)."""
+    return _stream(measurements, method, config, initial_pose, stats, BaseEstimator.estimate_row)
+
+
+def _stream(measurements, method, config, initial_pose, stats, take) -> Iterator:
+    """``take(estimator, t)`` after each IMU sample is pushed (:func:`stream_states`)."""
     readings = iter(measurements)
     if method == "oracle":
         readings = iter(sorted(readings, key=lambda m: m.t_capture))  # stable: ties keep the log's order
@@ -171,10 +182,11 @@ def stream_states(
     else:
         estimator = BaseEstimator(config, method, initial_pose, start)
     at_capture = method == "oracle"
+    push = estimator.push
     for m in itertools.chain(ahead, readings):
-        estimator.push(m)
+        push(m)
         if m.sensor == "imu" and estimator.started:
-            yield estimator.estimate(m.t_capture if at_capture else m.t_arrival)
+            yield take(estimator, m.t_capture if at_capture else m.t_arrival)
     if stats is not None:
         for field in dataclasses.fields(EstimatorStats):
             setattr(stats, field.name, getattr(estimator.stats, field.name))
@@ -192,8 +204,9 @@ class _Counted:
             yield reading
 
 
-def _estimates(args: EstimateArgs, stats: EstimatorStats) -> tuple[_Counted, Iterator[BaseState]]:
-    """(the readings, the estimates, lazily) for the input; MobitascError for anything unusable.
+def _estimates(args: EstimateArgs, stats: EstimatorStats) -> tuple[_Counted, Iterator]:
+    """(the readings, the estimates, lazily) for the input: EST.csv rows for a .csv OUT, else
+    BaseStates; MobitascError for anything unusable.
 
     The first estimate is computed here, so that an unreadable input is refused before OUT is made.
     """
@@ -201,46 +214,56 @@ def _estimates(args: EstimateArgs, stats: EstimatorStats) -> tuple[_Counted, Ite
     _check_arguments(args, is_run)
     run = RunEstimator.load(args.input / SETTINGS_FILE) if is_run else RunEstimator()
     method, config = _settings(args, run)
+    as_rows = args.out.suffix == ".csv"
     if is_run:
         bag = args.input / RUN_BAG
         readings = _Counted(read_bag(bag, _topics(args)))
         cycles = stamps(bag, CYCLES_TOPIC)
         settings = dataclasses.replace(run, method=method, config=config)
-        states = iter(reestimate(list(readings), cycles, settings, stats))
+        states = reestimate(list(readings), cycles, settings, stats)
+        estimates = iter([estimate_row(state) for state in states] if as_rows else states)
     else:
         if args.input.is_dir() or args.input.suffix == ".mcap":
             readings = _Counted(iter_bag(args.input, _topics(args)))
         else:
             readings = _Counted(iter_log(args.input))
-        states = stream_states(readings, method, config, args.initial_pose, stats)
-    first = next(states, None)
-    return readings, (iter(()) if first is None else itertools.chain((first,), states))
+        stream = stream_rows if as_rows else stream_states
+        estimates = stream(readings, method, config, args.initial_pose, stats)
+    first = next(estimates, None)
+    return readings, (iter(()) if first is None else itertools.chain((first,), estimates))
 
 
 class FilterFault(RuntimeError):
     """The filter's covariance lost positive variances: the estimates from there on mean nothing."""
 
 
-def _write(out: pathlib.Path, states: Iterator[BaseState]) -> int:
-    """Write the estimates as they come; how many. Bad input midway removes what was written; a
-    :class:`FilterFault` keeps the estimates before it."""
+def _unsound(estimate) -> bool:
+    """Whether an estimate (an EST.csv row or a BaseState) has a negative or NaN variance of x, y or yaw."""
+    if isinstance(estimate, BaseState):
+        cov = estimate.covariance
+        return not (cov[0, 0] >= 0.0 and cov[1, 1] >= 0.0 and cov[PSI, PSI] >= 0.0)
+    return math.isnan(estimate[7] + estimate[8] + estimate[9])  # sigmas, NaN for a negative variance
+
+
+def _write(out: pathlib.Path, estimates: Iterator) -> int:
+    """Write the estimates (rows to a .csv, else BaseStates to a bag) as they come; how many. Bad
+    input midway removes what was written; a :class:`FilterFault` keeps the estimates before it."""
     count = 0
 
     def counted():
         nonlocal count
-        for state in states:
-            cov = state.covariance
-            if not min(cov[0, 0], cov[1, 1], cov[PSI, PSI]) >= 0.0:  # NaN too
+        for estimate in estimates:
+            if _unsound(estimate):
                 raise FilterFault(
-                    f"the filter's covariance has a negative variance at t={state.t:.6f} s; "
+                    f"the filter's covariance has a negative variance at t={estimate[0]:.6f} s; "
                     f"{count} estimates before it written to {str(out)!r}"
                 )
             count += 1
-            yield state
+            yield estimate
 
     try:
         if out.suffix == ".csv":
-            write_estimates(out, (estimate_row(state) for state in counted()))
+            write_estimates(out, counted())
         else:
             write_estimate_bag(out, counted())
     except FilterFault:

@@ -12,7 +12,7 @@ from rosbags.typesys import Stores, get_typestore
 from mobitasc.cli import main as mobitasc
 from mobitasc.errors import LogFormatError
 from mobitasc.estimation import EstimatorConfig
-from mobitasc.estimation.filter import estimate_log
+from mobitasc.estimation.offline import estimate_log
 from mobitasc.estimation.synthetic import simulate
 from mobitasc.interface import Measurement
 from mobitasc.io.logs.bag_input import BagTopics, read_bag

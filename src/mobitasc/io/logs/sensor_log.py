@@ -24,8 +24,8 @@ from collections.abc import Iterator
 import numpy as np
 
 from mobitasc.errors import LogFormatError
-from mobitasc.estimation.filter import EST_COLUMNS
 from mobitasc.estimation.model import SENSOR_NAMES
+from mobitasc.estimation.offline import EST_COLUMNS
 from mobitasc.interface import Measurement
 
 LOG_COLUMNS = ("sensor", "t_capture", "t_arrival", "a", "b", "c")
@@ -123,4 +123,4 @@ def write_estimates(path: str | pathlib.Path, rows) -> None:
         writer.writerow(EST_COLUMNS)
         for row in rows:  # one at a time: ``rows`` may be a generator whose estimates are still to come
             # csv.writer's own line, joined here: a third faster, and the float reprs are most of the work
-            handle.write(",".join(map(repr, map(float, row))) + "\r\n")
+            handle.write(",".join(map(float.__repr__, map(float, row))) + "\r\n")
