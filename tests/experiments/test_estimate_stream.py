@@ -4,6 +4,7 @@ import os
 import pathlib
 import subprocess
 import sys
+from decimal import Decimal
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from mobitasc.cli import main as mobitasc_main
 from mobitasc.estimation import OOSM_METHODS, EstimatorConfig, EstimatorStats, estimate_log
 from mobitasc.estimation.filter import BaseState
 from mobitasc.estimation.model import N_STATES
+from mobitasc.estimation.motion import driving_log
 from mobitasc.estimation.offline import estimate_row, estimate_states
 from mobitasc.estimation.synthetic import simulate
 from mobitasc.experiments import estimate
@@ -159,3 +161,29 @@ def test_memory_stays_flat_however_long_the_log(tmp_path):
     held = imu_rows * N_STATES * N_STATES * 8 / 2**20  # MB: the covariances alone, were every estimate kept
     assert held > 150
     assert peak - floor < 20 < held / 5
+
+
+def _log_text(measurements, shift: int) -> str:
+    """A LOG.csv with every stamp moved by the integer ``shift`` s, added to the stamp's digits exactly."""
+    lines = ["sensor,t_capture,t_arrival,a,b,c"]
+    for m in measurements:
+        stamps = (str(Decimal(repr(float(t))) + shift) for t in (m.t_capture, m.t_arrival))
+        lines.append(",".join([m.sensor, *stamps, *map(repr, map(float, m.values))]))
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("method", ["replay", "al1"])
+def test_epoch_stamps_of_1e15_s_give_the_estimates_of_unshifted_ones(tmp_path, method):
+    """Read as floats, 1e15 s stamps would collapse to 0.125 s steps; the offsets keep their digits."""
+    drive = driving_log(6.0, np.random.default_rng(2), speed=1.0, yaw_rate=0.5).measurements
+    rows = {}
+    for shift in (0, 10**15):
+        path, out = tmp_path / f"log{shift}.csv", tmp_path / f"est{shift}.csv"
+        path.write_text(_log_text(drive, shift))
+        assert mobitasc_main(["estimate", str(path), "--out", str(out), "--method", method, "-q"]) == 0
+        rows[shift] = np.loadtxt(out, delimiter=",", skiprows=1)
+    plain, shifted = rows[0], rows[10**15]
+    assert plain.shape == shifted.shape and len(plain) > 500
+    np.testing.assert_allclose(shifted[:, 0] - 1e15, plain[:, 0], atol=0.2)  # the t column: a float's 1e15
+    np.testing.assert_allclose(shifted[:, 1:3], plain[:, 1:3], rtol=0.0, atol=1e-6)  # x, y in m
+    np.testing.assert_allclose(shifted[:, 3:], plain[:, 3:], rtol=0.0, atol=1e-6)

@@ -1,5 +1,7 @@
 """The sensor log's one writer and one reader agree: what is written reads back bit for bit."""
 
+from decimal import Decimal
+
 import numpy as np
 
 from mobitasc.interface import Measurement
@@ -33,3 +35,16 @@ def test_written_measurements_read_back_bit_for_bit(tmp_path):
     ]
     for read, written in zip(back, logged, strict=True):
         assert read.values.tobytes() == np.asarray(written.values, dtype=np.float64).tobytes()
+
+
+def test_epoch_stamps_keep_their_digits_and_small_ones_stay_floats(tmp_path):
+    """A float has 0.125 s steps at 1e15 s: from a stamp of 2^22 s on, the times are the file's digits."""
+    path = tmp_path / "log.csv"
+    path.write_text(
+        f"{','.join(LOG_COLUMNS)}\nimu,0.25,0.26,0,0,0\n"
+        "imu,1000000000000000.01,1000000000000000.012,0,0,0\nwheel,1000000000000000.05,1000000000000000.06,0,0,0\n"
+    )
+    small, first, second = read_log(path)
+    assert type(small.t_capture) is float and small.t_capture == 0.25
+    assert second.t_capture - first.t_capture == Decimal("0.04")
+    assert first.t_arrival - first.t_capture == Decimal("0.002")

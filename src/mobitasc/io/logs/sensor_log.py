@@ -7,7 +7,8 @@ in arrival order::
     wheel,t_capture,t_arrival,vx,vy,wz      body-frame velocity m/s, yaw rate rad/s
     camera,t_capture,t_arrival,x,y,psi      world position m, yaw rad
 
-Times are in seconds on one clock. Only the estimator's sensors are logged (F/T readings are
+Times are in seconds on one clock; stamps of 2^22 s and more (epoch times) are read as Decimal, so
+that the estimator's times, relative to the first stamp, keep the digits a float would drop. Only the estimator's sensors are logged (F/T readings are
 left out). Numbers are written with ``repr`` so they read back bit for bit. A row that cannot be read
 (not UTF-8, longer than ``MAX_LINE_BYTES``, malformed) raises :class:`LogFormatError` with its line
 number. Non-finite *values* (nan, inf) are read as such: the estimator rejects and counts
@@ -20,6 +21,7 @@ import csv
 import math
 import pathlib
 from collections.abc import Iterator
+from decimal import Decimal
 
 import numpy as np
 
@@ -30,6 +32,9 @@ from mobitasc.interface import Measurement
 
 LOG_COLUMNS = ("sensor", "t_capture", "t_arrival", "a", "b", "c")
 MAX_LINE_BYTES = 4096  # six numbers at full precision take under 200
+# Below 2^22 s (48 days) a float keeps a stamp to the nanosecond; from a larger first stamp on
+# (epoch times), the times are Decimal, so that their offsets from the first stamp keep every digit.
+EXACT_FROM_S = 2.0**22
 
 
 def _lines(path: pathlib.Path):
@@ -57,32 +62,35 @@ def iter_log(path: str | pathlib.Path) -> Iterator[Measurement]:
     if tuple(cell.strip() for cell in header) != LOG_COLUMNS:
         raise LogFormatError(f"{path}:1: header must be {','.join(LOG_COLUMNS)}, got {','.join(header)!r}")
     previous_arrival = -math.inf
+    exact = False  # stamps as Decimal, from the first one too large for a float's nanoseconds on
     for line, text in lines:
         # A plain split is the csv module's answer on a line without quotes, and several times faster.
         row = text.split(",") if '"' not in text else next(csv.reader([text]), [])
-        if not row or (len(row) == 1 and not row[0].strip()):
-            continue
-        where = f"{path}:{line}"
         if len(row) != len(LOG_COLUMNS):
+            if not row or (len(row) == 1 and not row[0].strip()):
+                continue
             raise LogFormatError(
-                f"{where}: expected {len(LOG_COLUMNS)} fields ({','.join(LOG_COLUMNS)}), got {len(row)}"
+                f"{path}:{line}: expected {len(LOG_COLUMNS)} fields ({','.join(LOG_COLUMNS)}), got {len(row)}"
             )
         sensor = row[0].strip()
         if sensor not in SENSOR_NAMES:
-            raise LogFormatError(f"{where}: sensor must be one of {', '.join(SENSOR_NAMES)}, got {sensor!r}")
+            raise LogFormatError(f"{path}:{line}: sensor must be one of {', '.join(SENSOR_NAMES)}, got {sensor!r}")
         try:
             t_capture, t_arrival, a, b, c = map(float, row[1:])
         except ValueError:
             name, cell = next((n, cell) for n, cell in zip(LOG_COLUMNS[1:], row[1:]) if not _is_number(cell))
-            raise LogFormatError(f"{where}: {name} must be a number, got {cell.strip()!r}") from None
-        for name, value in (("t_capture", t_capture), ("t_arrival", t_arrival)):
-            if not math.isfinite(value):
-                raise LogFormatError(f"{where}: {name} must be a finite time in s, got {value!r}")
+            raise LogFormatError(f"{path}:{line}: {name} must be a number, got {cell.strip()!r}") from None
+        if not (math.isfinite(t_capture) and math.isfinite(t_arrival)):
+            name, value = ("t_capture", t_capture) if not math.isfinite(t_capture) else ("t_arrival", t_arrival)
+            raise LogFormatError(f"{path}:{line}: {name} must be a finite time in s, got {value!r}")
+        exact = exact or abs(t_capture) >= EXACT_FROM_S
+        if exact:
+            t_capture, t_arrival = Decimal(row[1]), Decimal(row[2])
         if t_arrival < t_capture:
-            raise LogFormatError(f"{where}: t_arrival {t_arrival!r} must be >= t_capture {t_capture!r}")
+            raise LogFormatError(f"{path}:{line}: t_arrival {t_arrival!r} must be >= t_capture {t_capture!r}")
         if t_arrival < previous_arrival:
             raise LogFormatError(
-                f"{where}: rows must be in arrival order; t_arrival {t_arrival!r} < previous {previous_arrival!r}"
+                f"{path}:{line}: rows must be in arrival order; t_arrival {t_arrival!r} < previous {previous_arrival!r}"
             )
         previous_arrival = t_arrival
         yield Measurement(sensor, t_capture, t_arrival, np.array((a, b, c)))
