@@ -209,14 +209,14 @@ class EkfCore:
     def __init__(self, config: EstimatorConfig, model: PlanarBaseModel):
         self.model = model
         self.discretization = Discretization(config)
-        self._noise = measurement_noise(config)
-        self.noise_variances = self._noise.tolist()  # per sensor code, 3 variances
+        self.noise = measurement_noise(config)
+        self.noise_variances = self.noise.tolist()  # per sensor code, 3 variances
         self.gate = gate_threshold(config.gate_probability)
         self._converged_variances = (config.converged_sigma_p**2, config.converged_sigma_psi**2)
-        self._limits = np.array(self._converged_variances)
+        self.limits = np.array(self._converged_variances)
         self.converged = False
         # The paper's model has a compiled residual, so a new node is one kernel call (ekf_node).
-        self._fused = type(model) is PlanarBaseModel
+        self.fused = type(model) is PlanarBaseModel
         n = N_STATES
         # Scratch in two arrays, so that a kernel takes it in two arguments: F, Q, n x n scratch,
         # Joseph's (I - K H) P; P H', K, n x 3 scratch and (first three rows) S.
@@ -239,14 +239,14 @@ class EkfCore:
     def append(self, X: np.ndarray, P: np.ndarray, i: int, dt: float, code: int, z, gate: bool = True) -> bool:
         """Node (X[i], P[i]) from node i-1, dt later, with z of sensor ``code`` fused there; False if
         gated (the node then holds the prediction). The same as :meth:`predict` then :meth:`update`."""
-        if not self._fused:
+        if not self.fused:
             self.predict(X[i - 1], P[i - 1], dt, X[i], P[i])
             return self.update(code, X[i], P[i], z, gate)
         disc = self.discretization
         # Without the gate (a replay), an infinite threshold, and the convergence latch left as it is.
         threshold = self.gate if gate else math.inf
         d2, applied, converged = _node(
-            X, P, i, dt, code, z[0], z[1], z[2], threshold, self._limits, self.converged, self._noise,
+            X, P, i, dt, code, z[0], z[1], z[2], threshold, self.limits, self.converged, self.noise,
             disc.transition_stack, disc.noise_stack, self.model.jacobians, self._work, self._work3,
         )  # fmt: skip
         if gate:

@@ -40,8 +40,9 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-from mobitasc.estimation.ekf import EkfCore
-from mobitasc.estimation.model import N_STATES, PSI
+from mobitasc.estimation.ekf import EkfCore, ekf_predict_kernel
+from mobitasc.estimation.model import N_STATES, PSI, noise_kernel, residual_kernel, transition_kernel
+from mobitasc.jit import JIT_ENABLED, compiled
 
 # Fusion methods for camera frames; the CLI also accepts hyphens for underscores.
 #   replay           insert at the capture time and recompute every later node (exact)
@@ -169,12 +170,37 @@ class Al1:
         self._d = np.empty(n)
         self._n3 = np.empty((n, 3))
         self._eye = np.eye(n)
+        self._work = np.empty((14, n, n))  # the kernel's scratch (_al1_loops)
+        self._vectors = np.empty((3, n))
 
     def update(self, code: int, z, tau: float, x_s, P_s, t_s: float, x_k, P_k, t_k: float, gate: bool) -> bool | None:
         """Fuse z captured at tau (t_s <= tau < t_k) into (x_k, P_k) in place.
 
-        Returns True if applied, False if gated, None if P- was not positive definite.
+        Returns True if applied, False if gated, None if P- was not positive definite. With the
+        paper's model this is one compiled call (:func:`_al1_loops`), else :meth:`retrodict`.
         """
+        if JIT_ENABLED and self.core.fused:
+            return self.compiled(code, z, tau, x_s, P_s, t_s, x_k, P_k, t_k, gate)
+        return self.retrodict(code, z, tau, x_s, P_s, t_s, x_k, P_k, t_k, gate)
+
+    def compiled(self, code: int, z, tau: float, x_s, P_s, t_s: float, x_k, P_k, t_k: float, gate: bool) -> bool | None:
+        """:meth:`update` by the compiled kernel, for the paper's model (``core.fused``)."""
+        core = self.core
+        disc = core.discretization
+        d2, status, converged = al1_kernel(
+            code, z[0], z[1], z[2], tau, x_s, P_s, t_s, x_k, P_k, t_k, core.gate if gate else math.inf,
+            core.limits, core.converged, core.noise, disc.transition_stack, disc.noise_stack,
+            core.model.jacobians, self._work, self._vectors,
+        )  # fmt: skip
+        if gate:
+            core.converged = converged
+        core.last_mahalanobis2 = d2
+        return None if status < 0 else status > 0
+
+    def retrodict(
+        self, code: int, z, tau: float, x_s, P_s, t_s: float, x_k, P_k, t_k: float, gate: bool
+    ) -> bool | None:
+        """:meth:`update` in numpy, for any model: the definition the compiled kernel must agree with."""
         core = self.core
         disc = core.discretization
         # Prior of x_k from node s without the updates in (t_s, t_k].
@@ -208,3 +234,114 @@ class Al1:
         s_inv = core.inverse_s(code)
         np.dot(self._pxz, jacobian_t, out=core.pht)
         return core.apply(r, s_inv, x_k, P_k, gate)
+
+
+def _cholesky_solve_loops(A, B, L) -> bool:
+    """B <- A^-1 B for a symmetric positive definite A, by A = L L' (L in ``L``); False if A is not.
+    What LAPACK's dposv does for :meth:`Al1.retrodict`, in loops that a kernel can call."""
+    n = A.shape[0]
+    for j in range(n):
+        pivot = A[j, j]
+        for k in range(j):
+            pivot -= L[j, k] * L[j, k]
+        if not pivot > 0.0:  # NaN too
+            return False
+        L[j, j] = math.sqrt(pivot)
+        for i in range(j + 1, n):
+            total = A[i, j]
+            for k in range(j):
+                total -= L[i, k] * L[j, k]
+            L[i, j] = total / L[j, j]
+    for c in range(B.shape[1]):
+        for i in range(n):  # L y = b
+            total = B[i, c]
+            for k in range(i):
+                total -= L[i, k] * B[k, c]
+            B[i, c] = total / L[i, i]
+        for i in range(n - 1, -1, -1):  # L' x = y
+            total = B[i, c]
+            for k in range(i + 1, n):
+                total -= L[k, i] * B[k, c]
+            B[i, c] = total / L[i, i]
+    return True
+
+
+cholesky_solve_kernel = compiled(_cholesky_solve_loops)
+
+
+def _al1_loops(code, z0, z1, z2, tau, x_s, P_s, t_s, x_k, P_k, t_k, gate, limits, converged, noise, f_stack,
+               q_stack, jacobians, work, vectors):  # fmt: skip
+    """:meth:`Al1.retrodict` for the paper's model in one compiled call: the same steps (module
+    docstring), M by a Cholesky solve. Returns (d2, status, converged), status 1 applied, 0 gated or
+    numerically refused, -1 P- not positive definite; ``gate`` is the threshold (inf: none)."""
+    n = x_k.size
+    p_minus, q, m, f_back, nm, pk_n, c, t = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
+    p_tau, pxz, chol, F, Q, scratch = work[8], work[9], work[10], work[11], work[12], work[13]
+    x_minus, d, x_tau = vectors[0], vectors[1], vectors[2]
+    ekf_predict_kernel(t_k - t_s, f_stack, q_stack, PSI, x_s, P_s, F, Q, scratch, x_minus, p_minus)
+    noise_kernel(t_k - tau, q_stack, q)
+    m[:] = q
+    if not cholesky_solve_kernel(p_minus, m, chol):
+        return math.inf, -1, converged
+    for i in range(n):
+        d[i] = x_k[i] - x_minus[i]
+    d[PSI] = (d[PSI] + math.pi) % TWO_PI - math.pi
+    for i in range(n):
+        for j in range(n):
+            nm[i, j] = (1.0 if i == j else 0.0) - m[i, j]
+    transition_kernel(tau - t_k, f_stack, f_back)
+    np.dot(m.T, d, x_tau)  # x(tau) = F_b (x_k - M' d)
+    for i in range(n):
+        d[i] = x_k[i] - x_tau[i]
+    np.dot(f_back, d, x_tau)
+    np.dot(P_k, nm, pk_n)  # P(tau) = F_b (N' P_k N + Q N) F_b'
+    np.dot(nm.T, pk_n, c)
+    np.dot(q, nm, t)
+    c += t
+    np.dot(f_back, c, t)
+    np.dot(t, f_back.T, p_tau)
+    np.dot(pk_n, f_back.T, pxz)  # P_xz before H'
+    jacobian_t = jacobians[code]
+    r0, r1, r2 = residual_kernel(code, x_tau, z0, z1, z2, jacobian_t)
+    n3 = np.dot(p_tau, jacobian_t)
+    s = np.dot(jacobian_t.T, n3)
+    pht = np.dot(pxz, jacobian_t)
+    a, b, e3, dd, e, f = (
+        s[0, 0] + noise[code, 0],
+        s[0, 1],
+        s[0, 2],
+        s[1, 1] + noise[code, 1],
+        s[1, 2],
+        s[2, 2] + noise[code, 2],
+    )
+    c00, c01, c02 = dd * f - e * e, e3 * e - b * f, b * e - e3 * dd
+    c11, c12, c22 = a * f - e3 * e3, b * e3 - a * e, a * dd - b * b
+    det = a * c00 + b * c01 + e3 * c02
+    if not det > 0.0:
+        return math.inf, 0, converged
+    k = 1.0 / det
+    s_inv = np.array(((c00 * k, c01 * k, c02 * k), (c01 * k, c11 * k, c12 * k), (c02 * k, c12 * k, c22 * k)))
+    w0 = s_inv[0, 0] * r0 + s_inv[0, 1] * r1 + s_inv[0, 2] * r2
+    w1 = s_inv[1, 0] * r0 + s_inv[1, 1] * r1 + s_inv[1, 2] * r2
+    w2 = s_inv[2, 0] * r0 + s_inv[2, 1] * r1 + s_inv[2, 2] * r2
+    d2 = r0 * w0 + r1 * w1 + r2 * w2
+    if not converged and not (P_k[0, 0] > limits[0] or P_k[1, 1] > limits[0] or P_k[PSI, PSI] > limits[1]):
+        converged = True
+    if d2 > (gate if converged else math.inf):
+        return d2, 0, converged
+    gain = np.dot(pht, s_inv)
+    nn = np.dot(gain, pht.T)
+    for i in range(n):
+        if P_k[i, i] < nn[i, i]:
+            return math.inf, 0, converged
+    for i in range(n):
+        x_k[i] += pht[i, 0] * w0 + pht[i, 1] * w1 + pht[i, 2] * w2
+    for i in range(n):
+        for j in range(i, n):
+            value = 0.5 * ((P_k[i, j] - nn[i, j]) + (P_k[j, i] - nn[j, i]))
+            P_k[i, j] = value
+            P_k[j, i] = value
+    return d2, 1, converged
+
+
+al1_kernel = compiled(_al1_loops)
