@@ -15,7 +15,7 @@ agree with each other, so that none is gated and the timings are of the fusion i
 And ``mobitasc estimate`` end to end, in a process of its own, on a 1e6-line LOG.csv written into a
 temporary directory (a base standing still, 100 Hz IMU, 20 Hz wheels, 3 Hz camera 200 ms late):
 ``stream_1e6_s``, its wall-clock seconds (start-up included), and ``stream_1e6_mb``, its peak
-resident memory in MB.
+resident memory in MB (``VmHWM``; Linux only).
 """
 
 from __future__ import annotations
@@ -158,9 +158,12 @@ def stream_1e6(lines: int = 1_000_000) -> tuple[float, float]:
             while pending and pending[0].t_arrival <= k * 0.01:
                 yield pending.pop(0)
 
+    # The peak of the command's own address space: VmHWM. ru_maxrss would not do: Linux carries it
+    # over exec, and subprocess starts the child by vfork, so it reported this benchmark's own peak.
     report_peak = (
-        "import resource, sys; from mobitasc.cli import main; code = main(sys.argv[1:]); "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(code)"
+        "import sys; from mobitasc.cli import main; code = main(sys.argv[1:]); "
+        "print(next(line.split()[1] for line in open('/proc/self/status') if line.startswith('VmHWM:'))); "
+        "sys.exit(code)"
     )
     sources = pathlib.Path(__file__).resolve().parents[1] / "src"  # this checkout's, as the benchmark's imports
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(sources), os.environ.get("PYTHONPATH", "")])}
@@ -174,8 +177,7 @@ def stream_1e6(lines: int = 1_000_000) -> tuple[float, float]:
         seconds = time.perf_counter() - start
     if result.returncode != 0:
         raise RuntimeError(f"mobitasc estimate failed ({result.returncode}): {result.stderr.strip()}")
-    peak = int(result.stdout.split()[-1])  # ru_maxrss: KiB on Linux, bytes on macOS
-    return seconds, peak / (2**20 if sys.platform == "darwin" else 1024)
+    return seconds, int(result.stdout.split()[-1]) / 1024  # VmHWM is in kB
 
 
 def main() -> None:
