@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import NamedTuple
 
 import numpy as np
 
@@ -73,6 +72,7 @@ from mobitasc.estimation.readings import (
     seconds_after,
 )
 from mobitasc.estimation.start import Reading, camera_start
+from mobitasc.estimation.state import BaseState, sigma
 from mobitasc.interface import Measurement
 from mobitasc.spatial import wrap_angle
 
@@ -88,24 +88,6 @@ _ANCHORED = {
     IMU: ((6, 7, 10), ((0,), (1,), (2,))),  # accelerometer and gyro biases (body frame, like the residual)
     WHEEL: ((2, 3, OMEGA), ((0, 1), (0, 1), (2,))),  # world-frame velocity from a body-frame residual
 }
-
-
-class BaseState(NamedTuple):
-    """The estimate at time t (world frame, SI units, yaw wrapped to (-pi, pi])."""
-
-    t: float
-    position: np.ndarray  # (2,) m
-    yaw: float  # rad
-    velocity: np.ndarray  # (2,) m/s, world frame
-    yaw_rate: float  # rad/s
-    acceleration: np.ndarray  # (2,) m/s^2, world frame
-    covariance: np.ndarray  # (11, 11), in the model's state order
-    state: np.ndarray  # (11,) the full state (p, v, a, b_a, psi, omega, b_omega)
-
-
-def sigma(variance: float) -> float:
-    """The standard deviation of a variance; NaN for a negative one (a broken filter, said by the writers)."""
-    return math.sqrt(variance) if variance >= 0.0 else math.nan
 
 
 class BaseEstimator:
@@ -391,22 +373,21 @@ class BaseEstimator:
 
         t may lie ahead of the newest node (prediction) or inside the history window.
         """
-        x, cov = np.empty(N_STATES), np.empty((N_STATES, N_STATES))  # the caller's to keep
-        asked = self._predict_to(t, x, cov)
+        asked, x, cov = self._posterior(t)
+        x, cov = x.copy(), cov.copy()  # the caller's to keep
         return BaseState(asked, x[0:2], wrap_angle(x.item(PSI)), x[2:4], x.item(OMEGA), x[4:6], cov, x)
 
     def estimate_row(self, t: float) -> tuple[float, ...]:
         """:meth:`estimate` as an ``EST_COLUMNS`` row (t, x, y, psi, vx, vy, wz, sx, sy, spsi), without
         its arrays; a negative variance gives a NaN sigma."""
-        x, cov = self._x, self._p
-        asked = self._predict_to(t, x, cov)
+        asked, x, cov = self._posterior(t)
         p = x.tolist()
-        variances = cov.item(0, 0), cov.item(1, 1), cov.item(PSI, PSI)
-        sx, sy, spsi = map(sigma, variances)
+        sx, sy, spsi = sigma(cov.item(0, 0)), sigma(cov.item(1, 1)), sigma(cov.item(PSI, PSI))
         return asked, p[0], p[1], wrap_angle(p[PSI]), p[2], p[3], p[OMEGA], sx, sy, spsi
 
-    def _predict_to(self, t: float, x: np.ndarray, cov: np.ndarray) -> float:
-        """(x, cov) at time t (from the last node at or before it) into the arrays given; t as a float."""
+    def _posterior(self, t: float) -> tuple[float, np.ndarray, np.ndarray]:
+        """(t as a float, x, P) at time t, from the last node at or before it: that node's own arrays if
+        t is its time (F(0) = I, Q(0) = 0), else a prediction in scratch; to be read, not kept."""
         if not math.isfinite(t):
             raise ValueError(f"estimate time must be finite, got {t!r}")
         if not self.started:
@@ -414,15 +395,15 @@ class BaseEstimator:
         asked, t = float(t), self._relative(t)
         history = self._history
         n = history.n
-        if t >= history.times[n - 1]:
+        if t >= history.times.item(n - 1):
             s = n - 1
         else:
             s = history.index_at_or_before(t)
             if s < 0:
                 start = self._absolute(history.times[0])
                 raise ValueError(f"estimate time t={asked} s is before the history, which starts at {start} s")
-        if t == history.times[s]:  # F(0) = I and Q(0) = 0: the prediction is the node itself, bit for bit
-            x[:], cov[:] = history.X[s], history.P[s]
-        else:
-            self._core.predict(history.X[s], history.P[s], t - history.times[s], x, cov)
-        return asked
+        dt = t - history.times.item(s)
+        if dt == 0.0:
+            return asked, history.X[s], history.P[s]
+        self._core.predict(history.X[s], history.P[s], dt, self._x, self._p)
+        return asked, self._x, self._p

@@ -13,10 +13,11 @@ from collections.abc import Iterable
 import numpy as np
 
 from mobitasc.estimation.config import EstimatorConfig
-from mobitasc.estimation.filter import BaseEstimator, BaseState, sigma
+from mobitasc.estimation.filter import BaseEstimator
 from mobitasc.estimation.model import CAMERA, PSI, SENSOR_CODES
 from mobitasc.estimation.readings import EstimatorStats, normalize_method, seconds_after, usable_reading
 from mobitasc.estimation.start import camera_start, measured_start, shift_start
+from mobitasc.estimation.state import BaseState, sigma
 from mobitasc.interface import Measurement
 
 EST_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "sx", "sy", "spsi")
