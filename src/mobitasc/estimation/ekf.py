@@ -3,7 +3,8 @@
 The history buffer (:mod:`mobitasc.estimation.oosm`) holds every posterior; the core reads one
 slot and writes the next into preallocated scratch. :meth:`EkfCore.predict` is one compiled kernel
 and :meth:`EkfCore.update` the model's residual plus one, doing the same BLAS products as
-:meth:`EkfCore.innovation` and :meth:`EkfCore.apply`, which Al1 uses. Each kernel stands beside
+:meth:`EkfCore.innovation` and :meth:`EkfCore.apply`, which Al1 uses; with the paper's model a
+new node (:meth:`EkfCore.append`: predict, residual, update) is one kernel. Each kernel stands beside
 its numpy definition, written as the equations (:mod:`mobitasc.jit`); the kernels' products stay
 ``np.dot``, which numba maps to the BLAS routines numpy calls.
 The update is Joseph's form, so that the covariance stays symmetric positive semi-definite through

@@ -22,6 +22,8 @@ M = P-^-1 Q, N = I - M (one Cholesky solve) Algorithm A reads
 
 (the note's P_vv, P_xv and S*^-1 collapse to these because P- S*^-1 = I - P_k P-^-1). This
 avoids the equivalent measurement's R*, which is infinite in directions no measurement informs.
+With the paper's model it runs as one compiled kernel (:func:`_al1_loops`), beside its numpy
+definition :meth:`Al1.retrodict`.
 
 Accuracy against replay at a 30-step (300 ms) lag, |x_al1 - x_replay| / sigma per frame (tests in
 test_estimation_filter.py): on the note's 1-axis toy (this model with the yaw frozen at 0 is that toy
