@@ -11,7 +11,14 @@ from mobitasc.estimation import BaseEstimator, EstimatorConfig
 from mobitasc.estimation.ekf import EkfCore, ekf_node, ekf_node_kernel
 from mobitasc.estimation.model import CAMERA, IMU, N_STATES, PSI, WHEEL, PlanarBaseModel, measure, residual_kernel
 from mobitasc.estimation.motion import driving_log
-from mobitasc.estimation.oosm import Al1, cholesky_solve_kernel
+from mobitasc.estimation.oosm import (
+    REANCHOR,
+    Al1,
+    History,
+    cholesky_solve_kernel,
+    replay_compiled,
+    replay_definition,
+)
 
 N = N_STATES
 CONFIG = EstimatorConfig()
@@ -140,3 +147,31 @@ def test_the_filter_with_kernels_equals_the_filter_with_definitions(method, monk
     assert runs[0].shape[0] > 700 and np.isfinite(runs[0]).all()
     np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-9)
     assert not math.isnan(runs[0][:, 7:].sum())
+
+
+def test_replay_kernel_equals_its_definition():
+    """A history of IMU and wheel nodes replayed from 40 nodes back, perturbed at its start: both
+    recompute the same posteriors; a re-anchoring among the nodes leaves the kernel out."""
+    log = driving_log(3.0, np.random.default_rng(80), speed=1.0, yaw_rate=0.5).measurements
+    estimator = BaseEstimator(CONFIG, "replay", (0.0, 0.0, 0.0), 0.0)
+    for m in log:
+        if m.sensor != "camera":
+            estimator.push(m)
+    core, history = estimator._core, estimator._history
+    start = history.n - 40
+    assert sum(len(history.measurements[i]) for i in range(start, history.n)) > 40  # wheels share nodes
+    history.X[start - 1, 0] += 0.05  # a late frame's correction, to be carried forward
+    before = history.X[start : history.n].copy()
+    runs = []
+    for step in (replay_compiled, replay_definition):
+        copy = History(history.capacity)
+        copy.times, copy.X, copy.P = history.times.copy(), history.X.copy(), history.P.copy()
+        copy.measurements, copy.n = history.measurements, history.n
+        step(core, copy, start)
+        runs.append((copy.X[: copy.n], copy.P[: copy.n]))
+    (x_k, P_k), (x_d, P_d) = runs
+    assert np.abs(x_d[start:] - before).max() > 1e-3  # the replay did move the nodes
+    np.testing.assert_allclose(x_k, x_d, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(P_k, P_d, rtol=0, atol=1e-12 * np.abs(P_d).max())
+    history.measurements[start + 3].append((REANCHOR, ((0,), (1.0,))))
+    assert not replay_compiled(core, history, start)

@@ -221,11 +221,11 @@ class EkfCore:
         n = N_STATES
         # Scratch in two arrays, so that a kernel takes it in two arguments: F, Q, n x n scratch,
         # Joseph's (I - K H) P; P H', K, n x 3 scratch and (first three rows) S.
-        self._work = np.empty((4, n, n))
-        self._work3 = np.empty((4, n, 3))
-        self.F, self.Q, self._nn, self._joseph = self._work
-        self.pht, self._gain = self._work3[0], self._work3[1]
-        self.s = self._work3[3, :3]
+        self.work = np.empty((4, n, n))
+        self.work3 = np.empty((4, n, 3))
+        self.F, self.Q, self._nn, self._joseph = self.work
+        self.pht, self._gain = self.work3[0], self.work3[1]
+        self.s = self.work3[3, :3]
         self._sinv_arr = np.empty((3, 3))
         self._w = np.empty(3)
         self._dx = np.empty(n)
@@ -248,7 +248,7 @@ class EkfCore:
         threshold = self.gate if gate else math.inf
         d2, applied, converged = _node(
             X, P, i, dt, code, z[0], z[1], z[2], threshold, self.limits, self.converged, self.noise,
-            disc.transition_stack, disc.noise_stack, self.model.jacobians, self._work, self._work3,
+            disc.transition_stack, disc.noise_stack, self.model.jacobians, self.work, self.work3,
         )  # fmt: skip
         if gate:
             self.converged = converged

@@ -42,7 +42,7 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-from mobitasc.estimation.ekf import EkfCore, ekf_predict_kernel
+from mobitasc.estimation.ekf import EkfCore, ekf_predict_kernel, ekf_update_kernel
 from mobitasc.estimation.model import N_STATES, PSI, noise_kernel, residual_kernel, transition_kernel
 from mobitasc.jit import JIT_ENABLED, compiled
 
@@ -135,7 +135,47 @@ def replay(core: EkfCore, history: History, start: int) -> None:
     """Recompute nodes start..n-1 from node start-1: predict to each node and re-apply its measurements.
 
     Gating was decided when each measurement first arrived; the replay re-applies what was accepted.
+    With the paper's model and no re-anchoring among them, the nodes' measurements are packed into
+    arrays and the whole replay is one compiled call (:func:`_replay_loops`).
     """
+    if not (JIT_ENABLED and core.fused and replay_compiled(core, history, start)):
+        replay_definition(core, history, start)
+
+
+def replay_compiled(core: EkfCore, history: History, start: int) -> bool:
+    """:func:`replay` by the compiled kernel (the paper's model); False, nothing done, if a node
+    holds a re-anchoring."""
+    packed = _packed(history, start)
+    if packed is None:
+        return False
+    disc = core.discretization
+    replay_kernel(
+        history.times, history.X, history.P, start, history.n, *packed, core.noise,
+        disc.transition_stack, disc.noise_stack, core.model.jacobians, core.work, core.work3,
+    )  # fmt: skip
+    return True
+
+
+def _packed(history: History, start: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(node index, sensor code, z) of every measurement of nodes start..n-1, in order; None if one
+    of them is a re-anchoring (which the kernel does not repeat)."""
+    nodes, codes, values = [], [], []
+    for i in range(start, history.n):
+        for code, z in history.measurements[i]:
+            if code == REANCHOR:
+                return None
+            nodes.append(i)
+            codes.append(code)
+            values.append(z)
+    return (
+        np.array(nodes, dtype=np.int64),
+        np.array(codes, dtype=np.int64),
+        np.array(values, dtype=float).reshape(-1, 3),
+    )
+
+
+def replay_definition(core: EkfCore, history: History, start: int) -> None:
+    """:func:`replay` step by step in Python, for any model and re-anchorings: the kernel's definition."""
     times, X, P, measurements = history.times.tolist(), history.X, history.P, history.measurements
     for i in range(start, history.n):
         dt, fused = times[i] - times[i - 1], measurements[i]
@@ -347,3 +387,25 @@ def _al1_loops(code, z0, z1, z2, tau, x_s, P_s, t_s, x_k, P_k, t_k, gate, limits
 
 
 al1_kernel = compiled(_al1_loops)
+
+
+def _replay_loops(times, X, P, start, stop, nodes, codes, values, noise, f_stack, q_stack, jacobians, work, work3):
+    """replay_definition for the paper's model in one call: ``nodes``, ``codes``, ``values`` are the
+    measurements of nodes start..stop-1 in order (:func:`_packed`), re-applied without the gate."""
+    j = 0
+    for i in range(start, stop):
+        x, cov = X[i], P[i]
+        ekf_predict_kernel(times[i] - times[i - 1], f_stack, q_stack, PSI, X[i - 1], P[i - 1], work[0], work[1],
+                           work[2], x, cov)  # fmt: skip
+        while j < nodes.size and nodes[j] == i:
+            code = codes[j]
+            jacobian_t = jacobians[code]
+            r0, r1, r2 = residual_kernel(code, x, values[j, 0], values[j, 1], values[j, 2], jacobian_t)
+            ekf_update_kernel(
+                r0, r1, r2, jacobian_t, noise[code, 0], noise[code, 1], noise[code, 2], math.inf, x, cov,
+                work3[0], work3[3, :3], work3[1], work[2], work[3],
+            )  # fmt: skip
+            j += 1
+
+
+replay_kernel = compiled(_replay_loops)
