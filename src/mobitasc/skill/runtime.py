@@ -290,15 +290,21 @@ class Skill:
         chi_u = self.base.chi_u if controller.spec.uncertain_joints else None
         q = np.array(move.start(context), dtype=float)
         settle = 0.0 if move.settle is None else float(move.settle(context))
+        postures = [
+            o for o in (*controller.objectives, *self.live[move.task].objectives) if isinstance(o, PreferredPosture)
+        ]
+        aims = [posture.posture for posture in postures]
         for index, goal in enumerate(move.goals):
             start = self.outputs(controller, q, chi_u)
             context.start = Outputs(start, controller.spec.outputs)
             goal = unwrapped(np.array(goal(context), dtype=float), start, controller.spec.outputs)
             q = self.solve(controller, goal, q, chi_u, settle)
             if index == move.posture_goal:
-                for objective in self.live[move.task].objectives:
-                    if isinstance(objective, PreferredPosture):
-                        objective.set_posture(q)
+                for posture in postures:
+                    posture.set_posture(q)
+        for posture, aim in zip(postures, aims):  # the model's solves of the next move start afresh
+            if posture.chain is controller.chain:
+                posture.set_posture(aim)
         self.move = MinJerk(feedback.q, q, feedback.time, float(move.time(context)))
 
     def solve(self, controller, goal: np.ndarray, start: np.ndarray, chi_u=None, settle: float = 0.0) -> np.ndarray:

@@ -112,8 +112,8 @@ class JointMoveSpec:
     of ``task``'s outputs solved in turn, the first from ``start``, each next from the last solution.
     ``settle``: how long (s, on the model) each solve goes on once the outputs reach the goal, so that
     the task's null-space objectives settle the redundancy. ``posture_goal``: the goal whose solved
-    joints become the preferred posture of ``task``'s live controller from this move on (None: the
-    posture stays as the task set it)."""
+    joints become the preferred posture of ``task``: for the move's later goals, and for its live
+    controller from this move on (None: the posture stays as the task set it)."""
 
     task: str
     start: Vector

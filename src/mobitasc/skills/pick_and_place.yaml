@@ -117,10 +117,11 @@ states:
         - ["${clear}", "${search_y}", "${search_z + (strategy.approach_clearance - strategy.search_clearance)}", 0.0, 0.0, "${pi}"]
         - ["${clear}", "${search_y}", "${hover_height}", 0.0, 0.0, "${pi}"]
       time: ${strategy.transport_time}
-      # Each solution settles on the model, its null space climbing the manipulability, and placing
-      # then pulls towards the first one, not the generic posture: the descent and the searches stay
-      # in a well-conditioned solution. Stopping at the first joints that reach a goal left some near
-      # a singular posture, which the descent swung through into the wall (docs/results.md).
+      # Each solution settles on the model, its null space climbing the manipulability; the hover
+      # is solved pulled towards the first one, and placing pulls towards it too, not the generic
+      # posture: the descent and the searches stay in one well-conditioned solution. Stopping at the
+      # first joints that reach a goal left some near a singular posture, and a hover far from it
+      # made the descent swing through one, into the wall (docs/results.md).
       settle: ${strategy.ik_settle_time}
       posture_goal: 0
     transitions:
