@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 
 import numpy as np
 import yaml
@@ -15,6 +16,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
+from mobitasc.io.logs import split_bag
 from mobitasc.io.logs.bag import LATCHED, TOPICS, McapLogWriter
 from mobitasc.io.logs.split_bag import bag_files
 
@@ -59,11 +61,12 @@ def test_a_bag_with_no_message_opens_empty(tmp_path):
 
 _KILLED_WRITER = textwrap.dedent(
     """
-    import os, signal, sys
+    import os, signal, sys, time
     from mobitasc.io.logs.bag import McapLogWriter
     log = McapLogWriter(sys.argv[1], split_seconds=1.0)
     for k in range(int(sys.argv[2])):
         log.write_wrench(0.01 * k, [float(k)] * 6)
+    time.sleep(0.5)  # a run logs in real time: the closes handed over by then have ended
     os.kill(os.getpid(), signal.SIGKILL)  # mid-file: no close, no exit handler
     """
 )
@@ -78,6 +81,27 @@ def test_a_killed_writer_leaves_every_closed_file_readable(tmp_path):
     assert (bag / "run_3").is_dir() and not (bag / "run_3.mcap").exists()
     for messages in (_mcap_messages(bag), _rosbags_messages(bag)):
         assert [m.wrench.force.x for _, _, m in messages] == [float(k) for k in range(300)]
+
+
+def test_a_split_closing_does_not_hold_up_the_writes_after_it(tmp_path, monkeypatch):
+    # The closer's fsync waits until the writes after the split are done: were the close in the
+    # writer's thread, it would wait for writes that cannot come, and fail.
+    writes_done = threading.Event()
+    fsync = os.fsync
+
+    def slow_fsync(fd):
+        assert writes_done.wait(10.0), "a write waited for the close"
+        fsync(fd)
+
+    monkeypatch.setattr(split_bag.os, "fsync", slow_fsync)
+    log = McapLogWriter(tmp_path / "run", split_seconds=1.0)
+    for k in range(250):  # 2.5 s: two splits handed to the closer while it is held
+        log.write_wrench(0.01 * k, [float(k)] * 6)
+    writes_done.set()
+    log.close()
+    assert [p.name for p in bag_files(tmp_path / "run")] == ["run_0.mcap", "run_1.mcap", "run_2.mcap"]
+    for messages in (_mcap_messages(tmp_path / "run"), _rosbags_messages(tmp_path / "run")):
+        assert [m.wrench.force.x for _, _, m in messages] == [float(k) for k in range(250)]
 
 
 def test_non_finite_readings_are_written_as_they_are_and_counted(tmp_path):

@@ -7,6 +7,11 @@ closed, moved beside the others and ``metadata.yaml`` is rewritten (temp file, f
 the closed files only. What a kill leaves is a bag of every file closed before it; the one that was
 open stays in its own staging folder, ``<bag>/<name>_<n>/``, unlisted.
 
+A split is closed on a thread of its own (one at a time, in order): closing writes the file's index
+and waits for the disk (fsync), 20-200 ms, which the control loop that logs must not wait for.
+:meth:`SplitBagWriter.close` waits for every close; a failed close is raised there or at the next
+split.
+
 Each split is written by ``rosbags``' rosbag2 writer into that staging folder (the writer names
 the file after its folder, and records that name in the file's own metadata record), so the file
 moved out as ``<bag>/<name>_<n>.mcap`` is exactly what ``rosbags`` writes and reads.
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import os
 import re
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import yaml
@@ -81,6 +87,8 @@ class SplitBagWriter:
         self._split_start: int | None = None
         self._latched: dict[str, tuple[str, object, bytes]] = {}  # topic: its latest (msgtype, typestore, data)
         self.counts: dict[str, int] = {}  # messages per topic in the bag, the repeated latched ones included
+        self._closer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bag-close")
+        self._closing: list[Future] = []  # closes handed to the closer, not yet checked
 
     def write(self, topic: str, msgtype: str, typestore, ns: int, data: bytes, *, latched: bool = False) -> None:
         """Log ``data`` at ``ns``; a message ``split_seconds`` after the open file's first one starts the next.
@@ -118,14 +126,30 @@ class SplitBagWriter:
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def close(self) -> None:
-        """Close the open split; a bag with no message still gets a ``metadata.yaml`` (listing no file)."""
+        """Close the open split and wait for every close; a bag with no message still gets a
+        ``metadata.yaml`` (listing no file)."""
         if self._writer is not None:
             self._close_split()
-        elif not self._closed_files:
+        self._closer.shutdown(wait=True)
+        self._check_closes()
+        if not self._closed_files:
             self._write_metadata()
 
     def _close_split(self) -> None:
+        """Hand the open split to the closer; raise what an earlier close raised."""
+        self._check_closes()
         writer, self._writer = self._writer, None
+        self._index += 1
+        self._closing.append(self._closer.submit(self._finish_split, writer))
+
+    def _check_closes(self) -> None:
+        done = [future for future in self._closing if future.done()]
+        self._closing = [future for future in self._closing if not future.done()]
+        for future in done:
+            future.result()
+
+    def _finish_split(self, writer: Writer) -> None:
+        """Close a split's file, move it beside the others, list it in the metadata (the closer's thread)."""
         writer.close()
         staging = writer.path
         name = f"{staging.name}.mcap"
@@ -136,7 +160,6 @@ class SplitBagWriter:
         (staging / METADATA).unlink()
         staging.rmdir()
         self._closed_files.append(info)
-        self._index += 1
         self._write_metadata()
 
     def _write_metadata(self) -> None:
