@@ -45,6 +45,9 @@ from mobitasc.task.spec import ROTATIONAL
 log = logging.getLogger(__name__)
 IK_STEP, IK_ITERATIONS, IK_TOLERANCE = 0.01, 2000, 1e-4  # s, -, m: a joint goal's task iterated on the model
 SAFE_HOLD = "safe_hold"
+# A move's clock advances at most this many control periods a cycle: over a lost link the robot
+# stood still, and a move that jumped ahead by the gap drove a can into the plate at 241 N.
+LONGEST_STEP = 1.5
 
 
 class Skill:
@@ -118,11 +121,11 @@ class Skill:
                 self._fail(feedback, why)
         state = self.state
         if state.joint_move is not None:
-            reference, rate = self.move.at(t)
+            reference, rate = self.move.at(t, longest_step=LONGEST_STEP * self.dt)
             return Decision(None, qdot=rate + state.joint_move.gain * (reference - feedback.q))
         if self.move is not None:
             self.move_speed = paced(self.move_speed, self.active.solver.softened, self.dt)
-            self.active.constraints.track(*self.move.at(t, self.move_speed))
+            self.active.constraints.track(*self.move.at(t, self.move_speed, LONGEST_STEP * self.dt))
         return self._decision
 
     def conclude(self, feedback: Feedback, result: CycleResult | None) -> Status:

@@ -5,9 +5,15 @@ solver had to relax the outputs last cycle: a singularity or the joint limits ah
 else the outputs drift off the path (:func:`paced`): its clock runs at half the speed per relaxed
 cycle (never below MOVE_MIN_SPEED, so it still ends), and takes up real time again over
 MOVE_RESUME_TIME.
+
+A step of the clock longer than ``longest_step`` counts as ``longest_step``: feedback that stopped
+coming (a lost link) left the robot standing, so the move goes on from where it was, instead of
+jumping ahead by the gap and driving the arm there at once.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -23,9 +29,10 @@ class MinJerk:
         self._delta = self.goal - self.start
         self._clock, self._last = 0.0, t0  # s of the move done; when the clock was last advanced
 
-    def at(self, t: float, speed: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        """Advance the clock to time t at ``speed`` (1: real time, 0: held); the position and rate then."""
-        self._clock = min(self._clock + speed * (t - self._last), self.duration)
+    def at(self, t: float, speed: float = 1.0, longest_step: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the clock to time t at ``speed`` (1: real time, 0: held), by at most ``longest_step``
+        of time (module docstring); the position and rate then."""
+        self._clock = min(self._clock + speed * min(t - self._last, longest_step), self.duration)
         self._last = t
         s = self._clock / self.duration
         shape = s**3 * (10 - 15 * s + 6 * s * s)
